@@ -1,0 +1,31 @@
+# The two commands of the README: `make render` and `make test`.
+PY      ?= python3
+VENV    := .venv
+VPY     := $(VENV)/bin/python
+STAMP   := $(VENV)/.installed
+EXAMPLE ?= examples/sphere.vol
+NAME    := $(basename $(notdir $(EXAMPLE)))
+
+.PHONY: render test venv gallery bench clean
+
+$(STAMP): pyproject.toml
+	test -x $(VPY) || $(PY) -m venv $(VENV)
+	$(VPY) -m pip install -q --upgrade pip
+	$(VPY) -m pip install -q -e '.[dev,plots]'
+	touch $(STAMP)
+
+venv: $(STAMP)
+
+render: $(STAMP)
+	mkdir -p out
+	$(VENV)/bin/vdslc render $(EXAMPLE) -o out/$(NAME).exr --preview out/$(NAME).png
+	@echo "wrote out/$(NAME).exr and out/$(NAME).png"
+
+test: $(STAMP)
+	$(VPY) -m pytest tests
+
+bench: $(STAMP)
+	$(VENV)/bin/vdslc bench fields -o out/bench
+
+clean:
+	rm -rf out build dist *.egg-info

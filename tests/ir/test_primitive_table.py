@@ -1,0 +1,69 @@
+"""Every primitive fills every slot of the one table, and the slots agree with each other."""
+import numpy as np
+import pytest
+
+from vdsl.ir import build as B
+from vdsl.ir.node import X, Y, Z, make
+from vdsl.ir.primitives import PRIMITIVES, TOTAL_OPS
+
+from .strategies import KINKS, SMOOTH
+
+OPS = sorted(op for op in PRIMITIVES if op not in ("const", "var"))
+
+
+@pytest.mark.parametrize("op", OPS)
+def test_every_slot_is_filled(op):
+    p = PRIMITIVES[op]
+    assert p.arity in (1, 2, 3)
+    assert p.kind and "->" in p.kind
+    for slot in ("numpy", "vjp", "interval", "llvm"):
+        assert callable(getattr(p, slot)), (op, slot)
+    assert isinstance(p.c, str) and all(f"{{{i}}}" in p.c for i in range(p.arity)), op
+
+
+@pytest.mark.parametrize("op", OPS)
+def test_every_op_is_classified_for_the_gradient_tests(op):
+    assert (op in SMOOTH) != (op in KINKS), op
+
+
+@pytest.mark.parametrize("op", OPS)
+def test_interval_rule_contains_samples(op):
+    """The interval slot bounds the numpy slot on random boxes (soundness)."""
+    p = PRIMITIVES[op]
+    rng = np.random.default_rng(len(op))
+    attr = (3, 1) if op == "hashgrad" else None
+    for _ in range(50):
+        c = rng.uniform(-3, 3, size=p.arity)
+        w = rng.uniform(0, 2, size=p.arity)
+        if op in ("sqrt", "log", "pow"):
+            c[0] = abs(c[0]) + w[0]
+        lo, hi = c - w, c + w
+        ivs = [(np.array([l]), np.array([h])) for l, h in zip(lo, hi)]
+        if op == "select":
+            ivs[0] = (np.array([0.0]), np.array([1.0]))
+        ilo, ihi = p.interval(*ivs, attr=attr)
+        s = rng.uniform(lo, hi, size=(400, p.arity))
+        if op == "select":
+            s[:, 0] = rng.integers(0, 2, 400)
+        vals = p.numpy(*[s[:, i] for i in range(p.arity)], attr=attr)
+        vals = vals[np.isfinite(vals)]
+        assert np.all(vals >= ilo[0] - 1e-12) and np.all(vals <= ihi[0] + 1e-12), (op, lo, hi)
+
+
+def test_total_ops_are_total():
+    """Ops the simplifier trusts to stay finite do so on finite arguments."""
+    rng = np.random.default_rng(0)
+    for op in TOTAL_OPS - {"const", "var"}:
+        p = PRIMITIVES[op]
+        args = [rng.uniform(-1e3, 1e3, 1000) for _ in range(p.arity)]
+        attr = (1, 0) if op == "hashgrad" else None
+        assert np.all(np.isfinite(p.numpy(*args, attr=attr))), op
+
+
+def test_hash_consing_makes_equal_structures_identical():
+    a = B.add(B.mul(X, Y), B.sin(Z))
+    b = B.add(B.mul(X, Y), B.sin(Z))
+    assert a is b
+    assert B.const(0.0) is not B.const(-0.0)
+    assert B.const(float("nan")) is B.const(float("nan"))
+    assert make("hashgrad", (X, Y, Z), (1, 0)) is not make("hashgrad", (X, Y, Z), (1, 1))

@@ -1,0 +1,44 @@
+"""The C backend: generated C99 built by cc into a cached shared library, called via ctypes."""
+from __future__ import annotations
+
+import ctypes
+
+import numpy as np
+
+from ..codegen.emit import FieldIR, emit_source, entry_names
+from .base import DTYPE, Executable
+from .cbuild import load_library
+
+_CT = {"float32": ctypes.c_float, "float64": ctypes.c_double}
+
+
+class CExecutable(Executable):
+    def __init__(self, fields: list[FieldIR], precision: str = "float32"):
+        self.precision = precision
+        self.source = emit_source(fields, "c", precision)
+        self.lib = load_library({"fields.c": self.source}, name="vdsl-fields")
+        ptr = ctypes.POINTER(_CT[precision])
+        self.ncomp = {}
+        self.fns = {}
+        for f in fields:
+            for fn, comps in entry_names(f):
+                cfn = getattr(self.lib, f"{fn}_batch")
+                cfn.argtypes = [ctypes.c_int64, ptr, ptr]
+                cfn.restype = None
+                self.fns[fn] = cfn
+                self.ncomp[fn] = len(comps)
+
+    def address(self, fn: str) -> int:
+        """Raw address of `<fn>_batch` (for the grid stamper's callback)."""
+        return ctypes.cast(self.fns[fn], ctypes.c_void_p).value
+
+    def run(self, fn: str, points) -> np.ndarray:
+        pts = self._points(points)
+        out = np.empty((len(pts), self.ncomp[fn]), dtype=DTYPE[self.precision])
+        ptr = ctypes.POINTER(_CT[self.precision])
+        self.fns[fn](len(pts), pts.ctypes.data_as(ptr), out.ctypes.data_as(ptr))
+        return out
+
+
+def compile_c(fields, precision="float32"):
+    return CExecutable(fields, precision)

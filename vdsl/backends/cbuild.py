@@ -1,0 +1,84 @@
+"""Build C sources into a shared library once, cached on disk by a content hash.
+
+Used by the C backend (generated fields), the grid runtime and the marcher. The cache lives
+under $VDSL_CACHE_DIR, else $XDG_CACHE_HOME/vdsl, else ~/.cache/vdsl. A library is written to a
+temporary name and renamed into place, so concurrent builds never see a half-written file.
+"""
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+from ..errors import InternalError
+
+CFLAGS = ["-O3", "-std=c99", "-fPIC", "-shared", "-fno-math-errno", "-march=native"]
+_loaded: dict[str, ctypes.CDLL] = {}
+
+
+def cache_dir() -> Path:
+    base = os.environ.get("VDSL_CACHE_DIR")
+    if base:
+        root = Path(base)
+    else:
+        root = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "vdsl"
+    root.mkdir(parents=True, exist_ok=True)
+    return root
+
+
+def compiler() -> str:
+    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
+    if not cc:
+        raise InternalError("no C compiler found: set CC or install cc")
+    return cc
+
+
+def _key(sources: dict[str, str], flags: list[str], include_dirs: list[Path]) -> str:
+    h = hashlib.sha256()
+    for name in sorted(sources):
+        h.update(name.encode() + b"\0" + sources[name].encode() + b"\0")
+    h.update(" ".join(flags).encode())
+    for d in include_dirs:  # headers the sources include count too
+        for p in sorted(Path(d).glob("*.[ch]")):
+            h.update(p.name.encode() + p.read_bytes())
+    return h.hexdigest()[:24]
+
+
+def build_library(sources: dict[str, str], *, name: str = "lib", include_dirs: list[Path] = (),
+                  extra_flags: list[str] = ()) -> Path:
+    """Compile {filename: text} into one shared library and return its path (cached)."""
+    include_dirs = [Path(d) for d in include_dirs]
+    flags = CFLAGS + list(extra_flags) + [f"-I{d}" for d in include_dirs]
+    key = _key(sources, flags, include_dirs)
+    out = cache_dir() / f"{name}-{key}.so"
+    if out.exists():
+        return out
+    work = Path(tempfile.mkdtemp(prefix=f"{name}-", dir=cache_dir()))
+    paths = []
+    for fname, text in sources.items():
+        p = work / fname
+        p.write_text(text)
+        if fname.endswith(".c"):
+            paths.append(str(p))
+    tmp = work / "out.so"
+    cmd = [compiler(), *flags, "-o", str(tmp), *paths, "-lm"]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise InternalError(
+            f"generated C failed to compile; the source is kept in {work}\n"
+            f"command: {' '.join(cmd)}\n{proc.stderr[-4000:]}")
+    os.replace(tmp, out)
+    shutil.rmtree(work, ignore_errors=True)
+    return out
+
+
+def load_library(sources: dict[str, str], **kw) -> ctypes.CDLL:
+    path = str(build_library(sources, **kw))
+    lib = _loaded.get(path)
+    if lib is None:
+        lib = _loaded[path] = ctypes.CDLL(path)
+    return lib

@@ -1,0 +1,72 @@
+"""The LLVM backend: llvmlite IR, optimised with the new pass manager, run by MCJIT.
+
+An LLVMLibrary owns its execution engine (and so the machine code): a Field keeps its library
+alive, and the engine is dropped with it.
+"""
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import threading
+
+import llvmlite.binding as llvm
+import numpy as np
+
+from ..codegen.emit import FieldIR, entry_names
+from ..codegen.llvm import emit_module
+from .base import DTYPE, Executable
+
+_init_lock = threading.Lock()
+_target_machine = None
+
+
+def _machine():
+    global _target_machine
+    with _init_lock:
+        if _target_machine is None:
+            llvm.initialize_native_target()
+            llvm.initialize_native_asmprinter()
+            libm = ctypes.util.find_library("m")
+            if libm:
+                llvm.load_library_permanently(libm)
+            target = llvm.Target.from_default_triple()
+            _target_machine = target.create_target_machine(
+                cpu=llvm.get_host_cpu_name(), features=llvm.get_host_cpu_features().flatten(), opt=3)
+    return _target_machine
+
+
+class LLVMLibrary(Executable):
+    def __init__(self, fields: list[FieldIR], precision: str = "float32"):
+        self.precision = precision
+        tm = _machine()
+        self.ir_text = str(emit_module(fields, precision))
+        mod = llvm.parse_assembly(self.ir_text)
+        mod.verify()
+        pto = llvm.PipelineTuningOptions(speed_level=3)
+        pto.loop_vectorization = True
+        pto.slp_vectorization = True
+        pb = llvm.create_pass_builder(tm, pto)
+        pb.getModulePassManager().run(mod, pb)
+        self.module = mod
+        self.engine = llvm.create_mcjit_compiler(mod, tm)
+        self.engine.finalize_object()
+        real = ctypes.c_float if precision == "float32" else ctypes.c_double
+        ptr = ctypes.POINTER(real)
+        proto = ctypes.CFUNCTYPE(None, ptr, ptr, ctypes.c_int64)
+        self._ptr = ptr
+        self.fns, self.ncomp = {}, {}
+        for f in fields:
+            for fn, comps in entry_names(f):
+                addr = self.engine.get_function_address(f"{fn}_batch")
+                self.fns[fn] = proto(addr)
+                self.ncomp[fn] = len(comps)
+
+    def run(self, fn: str, points) -> np.ndarray:
+        pts = self._points(points)
+        out = np.empty((len(pts), self.ncomp[fn]), dtype=DTYPE[self.precision])
+        self.fns[fn](pts.ctypes.data_as(self._ptr), out.ctypes.data_as(self._ptr), len(pts))
+        return out
+
+
+def compile_llvm(fields, precision="float32"):
+    return LLVMLibrary(fields, precision)

@@ -1,0 +1,187 @@
+"""The Python API's program: a checked script, its lowered fields and their compiled forms.
+
+`load`/`loads` parse and check; `Program.field(name, backend)` lowers, differentiates,
+simplifies and compiles one field once per (program, field, backend, precision), cached in
+memory here and, for C and OpenCL, on disk by the build layers.
+"""
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .backends import BACKENDS, compile_fields
+from .backends.base import PRECISIONS
+from .codegen.emit import FieldIR, NCOMP
+from .errors import VolError, VolKindError, VolNameError
+from .ir.diff import gradient, jacobian
+from .ir.lower import Lowerer
+from .ir.node import count_nodes
+from .ir.simplify import simplifier, simplify
+
+
+
+_compiled: dict[tuple, object] = {}
+
+
+@dataclass(frozen=True)
+class FieldStats:
+    name: str
+    kind: str
+    nodes: int
+    nodes_simplified: int
+    grad_nodes: int | None            # gradient DAG, primal included, before simplification
+    grad_nodes_simplified: int | None
+
+
+class Program:
+    def __init__(self, checked, stamper=None):
+        self.checked = checked
+        self.filename = checked.filename
+        self.source = checked.source
+        self.params = dict(checked.params)
+        self._lowerer = Lowerer(checked, stamper=stamper)
+        self._ir: dict[str, FieldIR] = {}
+        self._stats: dict[str, FieldStats] = {}
+        h = hashlib.sha256(self.source.encode())
+        h.update(repr(sorted(self.params.items())).encode())
+        self.key = h.hexdigest()[:16]
+
+    @property
+    def kinds(self) -> dict[str, str]:
+        return dict(self.checked.kinds)
+
+    def _require(self, name: str):
+        if name not in self.checked.decls:
+            import difflib
+            near = difflib.get_close_matches(name, list(self.checked.decls), n=1)
+            hint = f"; did you mean '{near[0]}'?" if near else ""
+            raise VolNameError(f"no field named '{name}'{hint}", None, "<command line>")
+
+    @classmethod
+    def from_fields(cls, fields: dict, filename: str = "<ir>", source: str = "") -> "Program":
+        """A program made of already-lowered fields (e.g. an imported .vm file)."""
+        self = cls.__new__(cls)
+        self.checked = _Prelowered(filename, source, fields)
+        self.filename, self.source, self.params = filename, source, {}
+        self._lowerer = self.checked
+        self._ir, self._stats = {}, {}
+        self.key = hashlib.sha256(source.encode() + filename.encode()).hexdigest()[:16]
+        return self
+
+    def lowered(self, name: str):
+        self._require(name)
+        return self._lowerer.field(name)
+
+    def ir(self, name: str) -> FieldIR:
+        """The field's simplified components and symbolic gradient (None for colour/matrix)."""
+        if name in self._ir:
+            return self._ir[name]
+        v = self.lowered(name)
+        rw = simplifier()
+        value = tuple(simplify(v.comps, rw))
+        grad_raw = None
+        if v.kind in ("scalar", "sdf"):
+            grad_raw = gradient(value[0])
+        elif v.kind == "vector":
+            grad_raw = jacobian(value)
+        grad = tuple(simplify(grad_raw, rw)) if grad_raw is not None else None
+        fir = FieldIR(name, v.kind, value, grad)
+        self._ir[name] = fir
+        self._stats[name] = FieldStats(
+            name, v.kind, count_nodes(v.comps), count_nodes(value),
+            count_nodes(list(value) + list(grad_raw)) if grad_raw is not None else None,
+            count_nodes(list(value) + list(grad)) if grad is not None else None)
+        return fir
+
+    def stats(self, name: str) -> FieldStats:
+        self.ir(name)
+        return self._stats[name]
+
+    def field(self, name: str, backend: str = "llvm", precision: str = "float32") -> "Field":
+        if backend not in BACKENDS:
+            raise ValueError(f"unknown backend {backend!r}; choose one of {', '.join(BACKENDS)}")
+        if precision not in PRECISIONS:
+            raise ValueError(f"unknown precision {precision!r}; choose float32 or float64")
+        fir = self.ir(name)
+        key = (self.key, name, backend, precision)
+        exe = _compiled.get(key)
+        if exe is None:
+            exe = _compiled[key] = compile_fields([fir], backend, precision)
+        return Field(fir, exe)
+
+    def emit(self, target: str = "c", field: str | None = None, precision: str = "float32") -> str:
+        from .codegen.emit import emit_header, emit_source
+        from .codegen.llvm import emit_llvm
+        names = [field] if field else list(self.checked.decls)
+        firs = [self.ir(n) for n in names]
+        if target == "c":
+            return emit_source(firs, "c", precision, banner=self.filename)
+        if target == "h":
+            return emit_header(firs, precision)
+        if target == "opencl":
+            return emit_source(firs, "opencl", precision, banner=self.filename)
+        if target == "llvm":
+            return emit_llvm(firs, precision)
+        raise ValueError(f"unknown target {target!r}; choose c, opencl or llvm")
+
+
+class _Prelowered:
+    """Stands in for a checked script and its lowerer when fields arrive already lowered."""
+
+    def __init__(self, filename, source, fields):
+        self.filename, self.source, self.params = filename, source, {}
+        self._fields = dict(fields)
+        self.decls = {n: None for n in fields}
+        self.kinds = {n: v.kind for n, v in fields.items()}
+
+    def field(self, name):
+        return self._fields[name]
+
+
+class Field:
+    """A compiled field: f(points) and f.grad(points) over (N, 3) arrays."""
+
+    def __init__(self, fir: FieldIR, exe):
+        self.ir = fir
+        self.name, self.kind = fir.name, fir.kind
+        self._exe = exe
+        self.precision = exe.precision
+
+    @staticmethod
+    def _shape(out: np.ndarray, k: int) -> np.ndarray:
+        if k == 1:
+            return out[:, 0]
+        if k == 9:
+            return out.reshape(-1, 3, 3)
+        return out
+
+    def __call__(self, points) -> np.ndarray:
+        return self._shape(self._exe.run(f"vdsl_{self.name}", points), NCOMP[self.kind])
+
+    def grad(self, points) -> np.ndarray:
+        if self.ir.grad is None:
+            raise VolKindError(f"grad of a {self.kind} field is not defined: seed §1.2 never needs "
+                               f"gradients of colour or matrix fields", None, "<api>")
+        return self._shape(self._exe.run(f"vdsl_{self.name}_grad", points), len(self.ir.grad))
+
+
+def loads(text: str, name: str = "<string>", **params) -> Program:
+    from .lang.check import check
+    from .lang.parse import parse
+    checked = check(parse(text, filename=name), overrides={k: float(v) for k, v in params.items()})
+    from .grids import stamper
+    return Program(checked, stamper=stamper)
+
+
+def load(path, **params) -> Program:
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except OSError as exc:
+        raise VolError(f"cannot read {p}: {exc.strerror or exc}", None, str(p)) from None
+    except UnicodeDecodeError:
+        raise VolError(f"{p} is not UTF-8 text", None, str(p)) from None
+    return loads(text, name=str(path), **params)
