@@ -17,22 +17,23 @@ from ..codegen.llvm import emit_module
 from .base import DTYPE, Executable
 
 _init_lock = threading.Lock()
-_target_machine = None
+_initialised = False
 
 
 def _machine():
-    global _target_machine
+    """A fresh target machine: an MCJIT engine takes ownership of the one it is given."""
+    global _initialised
     with _init_lock:
-        if _target_machine is None:
+        if not _initialised:
             llvm.initialize_native_target()
             llvm.initialize_native_asmprinter()
             libm = ctypes.util.find_library("m")
             if libm:
                 llvm.load_library_permanently(libm)
-            target = llvm.Target.from_default_triple()
-            _target_machine = target.create_target_machine(
-                cpu=llvm.get_host_cpu_name(), features=llvm.get_host_cpu_features().flatten(), opt=3)
-    return _target_machine
+            _initialised = True
+    target = llvm.Target.from_default_triple()
+    return target.create_target_machine(
+        cpu=llvm.get_host_cpu_name(), features=llvm.get_host_cpu_features().flatten(), opt=3)
 
 
 class LLVMLibrary(Executable):

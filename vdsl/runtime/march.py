@@ -1,0 +1,608 @@
+"""Driver for the ray marcher (runtime_c/march.c, kernels/march.cl) of a compiled scene.
+
+A *scene prelude* (C text, see runtime_c/march.h) defines the effect switches and the scene
+functions; `compile_scene(prelude, backend="c"|"opencl")` builds it with the marcher and returns
+a scene whose `render(...)` gives a `vdsl.image.Image`.
+
+    scene = compile_scene(prelude, backend="c")
+    img = scene.render(Camera(eye=(0, 0, 4), look_at=(0, 0, 0), fov=math.radians(40)),
+                       volumes=[Volume((-1, -1, -1), (1, 1, 1))],
+                       lights=[Light((4, 6, 3), (10, 10, 10), shadow="dsm", dsm_voxel=0.05)],
+                       settings=RenderSettings(width=64, height=48, step=0.01, kappa=8))
+    img.rgba          # (H, W, 4) float32, premultiplied, alpha = 1 - T, row 0 = top
+    img.stats         # RenderStats: nan_count, first_nan, nonfinite_count, samples, times
+
+The C backend renders row ranges from `threads` Python threads (ctypes releases the GIL); the
+OpenCL backend runs one work-item per pixel on the device chosen by
+vdsl.runtime.opencl_device (VDSL_OPENCL_DEVICE overrides; PoCL's CPU device by default).
+"""
+from __future__ import annotations
+
+import ctypes
+import math
+import re
+import time
+import warnings
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from ..backends.cbuild import load_library
+from ..errors import InternalError
+from ..resources import kernels_dir, runtime_dir
+
+MAX_LIGHTS = 16
+MAX_VOLUMES = 16
+PARAMS_MAGIC = 0x7644534D
+SHADOW = {"none": 0, "march": 1, "dsm": 2}
+PHASE = {"isotropic": 0, "hg": 1, "ff": 2}
+TRANSMITTANCE = {"constant": 0, "linear": 1, "sampled": 2}
+
+_f4 = ctypes.c_float * 4
+
+
+class RenderParams(ctypes.Structure):
+    """Mirror of vdsl_render_params (runtime_c/march.h); the layout is checked at load."""
+    _fields_ = [
+        ("magic", ctypes.c_uint32), ("size", ctypes.c_uint32),
+        ("width", ctypes.c_int32), ("height", ctypes.c_int32),
+        ("eye", _f4), ("dir", _f4), ("up", _f4),
+        ("fov", ctypes.c_float), ("aspect", ctypes.c_float),
+        ("t_near", ctypes.c_float), ("t_far", ctypes.c_float),
+        ("step", ctypes.c_float), ("shadow_step", ctypes.c_float),
+        ("kappa", ctypes.c_float), ("threshold", ctypes.c_float),
+        ("phase", ctypes.c_int32), ("phase_g", ctypes.c_float),
+        ("phase_mu", ctypes.c_float), ("phase_n", ctypes.c_float),
+        ("num_volumes", ctypes.c_int32), ("num_lights", ctypes.c_int32),
+        ("seed", ctypes.c_uint32), ("frame", ctypes.c_uint32),
+        ("vol_lo", _f4 * MAX_VOLUMES), ("vol_hi", _f4 * MAX_VOLUMES),
+        ("light_pos", _f4 * MAX_LIGHTS), ("light_color", _f4 * MAX_LIGHTS),
+        ("light_shadow", ctypes.c_int32 * MAX_LIGHTS),
+        ("dsm_lo", _f4 * MAX_LIGHTS), ("dsm_voxel", ctypes.c_float * MAX_LIGHTS),
+        ("dsm_dims", (ctypes.c_int32 * 4) * MAX_LIGHTS),
+        ("dsm_offset", ctypes.c_uint32 * MAX_LIGHTS),
+        ("cam_n", _f4), ("cam_u", _f4), ("cam_v", _f4),
+        ("tan_u", ctypes.c_float), ("tan_v", ctypes.c_float), ("tau_max", ctypes.c_float),
+        ("ff_nu", ctypes.c_float), ("ff_k", ctypes.c_float), ("ff_c2", ctypes.c_float),
+        ("ff_b2", ctypes.c_float), ("ff_b3", ctypes.c_float),
+        ("pad", ctypes.c_int32 * 3),
+    ]
+
+
+class _CStats(ctypes.Structure):
+    _fields_ = [("nan_count", ctypes.c_int64), ("nonfinite_count", ctypes.c_int64),
+                ("samples", ctypes.c_int64), ("first_nan", _f4)]
+
+
+@dataclass
+class RenderStats:
+    nan_count: int = 0                 # density evaluations that returned NaN (read as 0)
+    first_nan: tuple | None = None     # (x, y, z) of the first NaN density found
+    nonfinite_count: int = 0           # colour values / outputs replaced because NaN or Inf
+    samples: int = 0                   # density samples (C backend only)
+    dsm_seconds: float = 0.0
+    render_seconds: float = 0.0
+
+    def merge(self, s: _CStats):
+        self.nan_count += s.nan_count
+        self.nonfinite_count += s.nonfinite_count
+        self.samples += s.samples
+        if self.first_nan is None and s.first_nan[3] != 0.0:
+            self.first_nan = (s.first_nan[0], s.first_nan[1], s.first_nan[2])
+
+
+class MarchWarning(UserWarning):
+    """A render met NaN densities or non-finite colours (reported once per render)."""
+
+
+# ------------------------------------------------------------------------------------------
+# scene description
+# ------------------------------------------------------------------------------------------
+@dataclass
+class Camera:
+    """Pinhole camera (seed 3.4).  Give `look_at` or `direction`.  fov: horizontal, radians.
+    aspect: horizontal/vertical extent of the image plane (None: width/height).  near/far:
+    march range as distance along each pixel ray."""
+    eye: Sequence[float] = (0.0, 0.0, 0.0)
+    look_at: Sequence[float] | None = None
+    direction: Sequence[float] | None = None
+    up: Sequence[float] = (0.0, 1.0, 0.0)
+    fov: float = math.radians(40.0)
+    aspect: float | None = None
+    near: float = 0.0
+    far: float = 1e30
+
+
+@dataclass
+class Volume:
+    """A volume's AABB (its density is zero outside)."""
+    lo: Sequence[float]
+    hi: Sequence[float]
+
+
+@dataclass
+class Light:
+    """Point light; colour c^L (no distance fall-off, seed eq. 3.4).  shadow: "march" (secondary
+    march, eq. 3.5), "dsm" (deep shadow map, eqs. 3.29-3.30, dense grid of voxel `dsm_voxel`),
+    or "none"."""
+    position: Sequence[float]
+    color: Sequence[float] = (1.0, 1.0, 1.0)
+    shadow: str = "march"
+    dsm_voxel: float | None = None
+
+
+@dataclass
+class RenderSettings:
+    width: int = 64
+    height: int = 64
+    step: float = 0.01
+    kappa: float = 1.0
+    threshold: float = 1e-4          # early termination when T < threshold
+    shadow_step: float | None = None  # None: step
+    phase: tuple = ("isotropic",)    # ("isotropic",) | ("hg", g) | ("ff", mu, n) (runtime values)
+    seed: int = 0
+    frame: int = 0
+
+
+# ------------------------------------------------------------------------------------------
+# building
+# ------------------------------------------------------------------------------------------
+_DUMMY_PRELUDE = """
+#define VDSL_NUM_VOLUMES 1
+#define VDSL_NUM_LIGHTS 0
+#include "march.h"
+VDSL_INLINE VDSL_REAL vdsl_scene_density(VDSL_SCENE_DATA_T s, int v, VDSL_REAL x, VDSL_REAL y,
+                                         VDSL_REAL z) { (void)s; (void)v; (void)x; (void)y; (void)z; return 0; }
+"""
+
+_CONFIG_FN = """
+int32_t vdsl_compiled_config(int32_t *out) {
+    out[0] = VDSL_NUM_VOLUMES; out[1] = VDSL_NUM_LIGHTS; out[2] = VDSL_HAS_EMISSION;
+    out[3] = VDSL_HAS_SCATTER; out[4] = VDSL_PHASE; out[5] = VDSL_TRANSMITTANCE;
+    out[6] = VDSL_TRANSMITTANCE_SAMPLES; out[7] = VDSL_JITTER; out[8] = (int32_t)sizeof(VDSL_REAL);
+    return 9;
+}
+"""
+
+_CONFIG_KERNEL = """
+__kernel void vdsl_config_kernel(__global int *out) {
+    out[0] = VDSL_NUM_VOLUMES; out[1] = VDSL_NUM_LIGHTS; out[2] = VDSL_HAS_EMISSION;
+    out[3] = VDSL_HAS_SCATTER; out[4] = VDSL_PHASE; out[5] = VDSL_TRANSMITTANCE;
+    out[6] = VDSL_TRANSMITTANCE_SAMPLES; out[7] = VDSL_JITTER; out[8] = (int)sizeof(VDSL_REAL);
+}
+"""
+_CONFIG_KEYS = ("num_volumes", "num_lights", "has_emission", "has_scatter", "phase",
+                "transmittance", "transmittance_samples", "jitter", "real_size")
+
+
+def _setup_c(lib):
+    P = ctypes.POINTER(RenderParams)
+    S = ctypes.POINTER(_CStats)
+    fp = ctypes.POINTER(ctypes.c_float)
+    lib.vdsl_prepare_params.argtypes = [P]
+    lib.vdsl_prepare_params.restype = None
+    lib.vdsl_params_size.restype = ctypes.c_int32
+    lib.vdsl_stats_size.restype = ctypes.c_int32
+    lib.vdsl_check_params.argtypes = [P]
+    lib.vdsl_check_params.restype = ctypes.c_int32
+    lib.vdsl_render_rows_ex.argtypes = [P, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int32,
+                                        ctypes.c_int32, ctypes.c_void_p, S]
+    lib.vdsl_render_rows_ex.restype = None
+    lib.vdsl_dsm_build.argtypes = [P, ctypes.c_void_p, ctypes.c_int32, ctypes.c_int64,
+                                   ctypes.c_int64, ctypes.c_void_p, S]
+    lib.vdsl_dsm_build.restype = None
+    lib.vdsl_test_ray_box.argtypes = [fp, fp, fp, fp, fp]
+    lib.vdsl_test_ray_box.restype = ctypes.c_int32
+    lib.vdsl_test_segments.argtypes = [P, fp, fp, ctypes.c_float, ctypes.c_float, fp, ctypes.c_int32]
+    lib.vdsl_test_segments.restype = ctypes.c_int32
+    lib.vdsl_test_phase.argtypes = [P, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int32]
+    lib.vdsl_test_phase.restype = None
+    lib.vdsl_test_camera_ray.argtypes = [P, ctypes.c_float, ctypes.c_float, fp]
+    lib.vdsl_test_camera_ray.restype = None
+    lib.vdsl_compiled_config.argtypes = [ctypes.POINTER(ctypes.c_int32)]
+    lib.vdsl_compiled_config.restype = ctypes.c_int32
+    if lib.vdsl_params_size() != ctypes.sizeof(RenderParams):
+        raise InternalError(f"vdsl_render_params layout mismatch: C {lib.vdsl_params_size()} "
+                            f"bytes, Python {ctypes.sizeof(RenderParams)}")
+    if lib.vdsl_stats_size() != ctypes.sizeof(_CStats):
+        raise InternalError("vdsl_render_stats layout mismatch")
+    return lib
+
+
+def c_library(prelude: str, *, name: str = "scene"):
+    """Build prelude + marcher into a shared library (cached by content) with argtypes set."""
+    src = prelude + '\n#include "march.c"\n' + _CONFIG_FN
+    lib = load_library({f"{name}.c": src}, name=name, include_dirs=[runtime_dir()])
+    if not getattr(lib, "_vdsl_setup", False):
+        _setup_c(lib)
+        lib._vdsl_setup = True
+    return lib
+
+
+_host = None
+
+
+def host_library():
+    """The marcher built with a trivial scene: params preparation and the test helpers."""
+    global _host
+    if _host is None:
+        _host = c_library(_DUMMY_PRELUDE, name="vdsl_march_host")
+    return _host
+
+
+def inline_includes(text: str, dirs: Sequence[Path], _seen: set | None = None) -> str:
+    """Replace #include "file" (found in dirs) by the file's text, each file once (the
+    headers are guarded anyway); <...> includes are left alone."""
+    seen = set() if _seen is None else _seen
+    out = []
+    for line in text.splitlines():
+        m = re.match(r'\s*#\s*include\s+"([^"]+)"', line)
+        if m:
+            fname = m.group(1)
+            for d in dirs:
+                p = Path(d) / fname
+                if p.is_file():
+                    break
+            else:
+                raise InternalError(f"#include \"{fname}\" not found in {list(map(str, dirs))}")
+            if fname not in seen:
+                seen.add(fname)
+                out.append(f"/* ---- {fname} ---- */")
+                out.append(inline_includes(p.read_text(), dirs, seen))
+            continue
+        out.append(line)
+    return "\n".join(out)
+
+
+def opencl_source(prelude: str) -> str:
+    text = prelude + '\n#include "march.cl"\n'
+    return inline_includes(text, [kernels_dir(), runtime_dir()]) + _CONFIG_KERNEL
+
+
+def get_cl_context():
+    """The OpenCL context (vdsl.runtime.opencl_device, shared with the OpenCL backend)."""
+    from .opencl_device import get_context
+    return get_context()
+
+
+# ------------------------------------------------------------------------------------------
+# parameters
+# ------------------------------------------------------------------------------------------
+def _vec(v, n=3):
+    a = [float(x) for x in v]
+    if len(a) != n:
+        raise ValueError(f"expected {n} components, got {v!r}")
+    return a
+
+
+def dsm_layout(volumes: Sequence[Volume], voxel: float):
+    """Vertex-grid layout of a light's DSM: covers the union of the volumes' AABBs."""
+    lo = np.min([_vec(v.lo) for v in volumes], axis=0)
+    hi = np.max([_vec(v.hi) for v in volumes], axis=0)
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        raise ValueError("a deep shadow map needs finite volume bounds")
+    if not voxel or voxel <= 0:
+        raise ValueError("dsm voxel must be > 0")
+    dims = np.maximum(np.ceil((hi - lo) / voxel).astype(np.int64) + 1, 2)
+    return lo, dims
+
+
+def make_params(camera: Camera, volumes: Sequence[Volume], lights: Sequence[Light],
+                settings: RenderSettings) -> tuple[RenderParams, int]:
+    """Fill a RenderParams (derived fields by the C vdsl_prepare_params); also returns the
+    number of floats the DSMs need (0 if none)."""
+    s = settings
+    if not (1 <= len(volumes) <= MAX_VOLUMES):
+        raise ValueError(f"1..{MAX_VOLUMES} volumes supported, got {len(volumes)}")
+    if len(lights) > MAX_LIGHTS:
+        raise ValueError(f"at most {MAX_LIGHTS} lights")
+    if s.width <= 0 or s.height <= 0:
+        raise ValueError("width and height must be positive")
+    if not (s.step > 0):
+        raise ValueError("step must be > 0")
+    p = RenderParams()
+    p.magic = PARAMS_MAGIC
+    p.size = ctypes.sizeof(RenderParams)
+    p.width, p.height = int(s.width), int(s.height)
+    eye = _vec(camera.eye)
+    if camera.direction is not None:
+        d = _vec(camera.direction)
+    elif camera.look_at is not None:
+        d = [a - b for a, b in zip(_vec(camera.look_at), eye)]
+    else:
+        d = [0.0, 0.0, -1.0]
+    p.eye[:3] = eye
+    p.dir[:3] = d
+    p.up[:3] = _vec(camera.up)
+    if not (0 < camera.fov < math.pi):
+        raise ValueError("fov must be in (0, pi) radians")
+    p.fov = camera.fov
+    p.aspect = camera.aspect if camera.aspect else s.width / s.height
+    p.t_near, p.t_far = max(0.0, float(camera.near)), float(camera.far)
+    p.step = s.step
+    p.shadow_step = s.shadow_step if s.shadow_step else s.step
+    p.kappa = s.kappa
+    p.threshold = s.threshold
+    kind = s.phase[0] if isinstance(s.phase, (tuple, list)) else s.phase
+    p.phase = PHASE[kind]
+    p.phase_mu, p.phase_n = 4.0, 1.1
+    if kind == "hg":
+        g = float(s.phase[1])
+        if not (-1 < g < 1):
+            raise ValueError("hg(g) needs -1 < g < 1")
+        p.phase_g = g
+    elif kind == "ff":
+        mu, n = float(s.phase[1]), float(s.phase[2])
+        if not (3 < mu < 5) or not (n > 1):
+            raise ValueError("ff(mu, n) needs 3 < mu < 5 and n > 1")
+        p.phase_mu, p.phase_n = mu, n
+    p.num_volumes, p.num_lights = len(volumes), len(lights)
+    p.seed, p.frame = int(s.seed) & 0xFFFFFFFF, int(s.frame) & 0xFFFFFFFF
+    for i, v in enumerate(volumes):
+        p.vol_lo[i][:3] = _vec(v.lo)
+        p.vol_hi[i][:3] = _vec(v.hi)
+    total = 0
+    for i, l in enumerate(lights):
+        p.light_pos[i][:3] = _vec(l.position)
+        p.light_color[i][:3] = _vec(l.color)
+        p.light_shadow[i] = SHADOW[l.shadow]
+        if l.shadow == "dsm":
+            lo, dims = dsm_layout(volumes, l.dsm_voxel)
+            p.dsm_lo[i][:3] = lo.tolist()
+            p.dsm_voxel[i] = l.dsm_voxel
+            p.dsm_dims[i][:3] = dims.tolist()
+            p.dsm_offset[i] = total
+            total += int(np.prod(dims))
+            if total >= 2 ** 32:
+                raise ValueError("DSMs too large (more than 2^32 vertices)")
+    host_library().vdsl_prepare_params(ctypes.byref(p))
+    return p, total
+
+
+def _report(stats: RenderStats):
+    if stats.nan_count:
+        warnings.warn(f"{stats.nan_count} density evaluations returned NaN (read as 0); first at "
+                      f"{stats.first_nan}", MarchWarning, stacklevel=3)
+    if stats.nonfinite_count:
+        warnings.warn(f"{stats.nonfinite_count} colour values were NaN or Inf (replaced by 0)",
+                      MarchWarning, stacklevel=3)
+
+
+def _metadata(camera, volumes, lights, settings, backend, stats) -> dict:
+    return {
+        "vdsl.backend": backend,
+        "vdsl.camera": repr(camera),
+        "vdsl.settings": repr(settings),
+        "vdsl.volumes": repr(list(volumes)),
+        "vdsl.lights": repr(list(lights)),
+        "vdsl.render_seconds": f"{stats.render_seconds:.6f}",
+        "vdsl.dsm_seconds": f"{stats.dsm_seconds:.6f}",
+    }
+
+
+# ------------------------------------------------------------------------------------------
+# scenes
+# ------------------------------------------------------------------------------------------
+class _Scene:
+    backend = "?"
+    config: dict
+
+    def _check(self, volumes, lights):
+        if len(volumes) != self.config["num_volumes"]:
+            raise ValueError(f"scene compiled for {self.config['num_volumes']} volumes, "
+                             f"got {len(volumes)}")
+        if len(lights) != self.config["num_lights"]:
+            raise ValueError(f"scene compiled for {self.config['num_lights']} lights, "
+                             f"got {len(lights)}")
+
+    def render(self, camera: Camera, volumes: Sequence[Volume], lights: Sequence[Light] = (),
+               settings: RenderSettings | None = None, scene_data: np.ndarray | None = None,
+               report: bool = True):
+        from ..image import Image
+        settings = settings or RenderSettings()
+        self._check(volumes, lights)
+        params, ndsm = make_params(camera, volumes, lights, settings)
+        rgba, stats = self._render(params, ndsm, scene_data)
+        if report:
+            _report(stats)
+        img = Image(rgba, _metadata(camera, volumes, lights, settings, self.backend, stats))
+        img.stats = stats
+        return img
+
+
+class CScene(_Scene):
+    """A scene compiled with the C marcher."""
+    backend = "c"
+
+    def __init__(self, prelude: str, name: str = "scene", threads: int = 2):
+        self.lib = c_library(prelude, name=name)
+        self.threads = max(1, int(threads))
+        cfg = (ctypes.c_int32 * 16)()
+        n = self.lib.vdsl_compiled_config(cfg)
+        self.config = dict(zip(_CONFIG_KEYS, cfg[:n]))
+
+    @staticmethod
+    def _data_ptr(scene_data):
+        if scene_data is None:
+            return None, None
+        arr = np.ascontiguousarray(scene_data)
+        return arr, arr.ctypes.data
+
+    def _parallel(self, fn, n, chunks):
+        bounds = np.linspace(0, n, chunks + 1).astype(np.int64)
+        ranges = [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
+        stats = [_CStats() for _ in ranges]
+        if self.threads == 1 or len(ranges) <= 1:
+            for (a, b), st in zip(ranges, stats):
+                fn(a, b, st)
+        else:
+            with ThreadPoolExecutor(self.threads) as ex:
+                list(ex.map(lambda ab_st: fn(ab_st[0][0], ab_st[0][1], ab_st[1]),
+                            zip(ranges, stats)))
+        return stats
+
+    def build_dsm(self, params: RenderParams, ndsm: int, scene_data=None) -> np.ndarray:
+        dsm = np.zeros(max(ndsm, 1), dtype=np.float32)
+        keep, ptr = self._data_ptr(scene_data)
+        pp = ctypes.byref(params)
+        out = []
+        for l in range(params.num_lights):
+            if params.light_shadow[l] != SHADOW["dsm"] or params.dsm_dims[l][0] == 0:
+                continue
+            nvox = int(np.prod(list(params.dsm_dims[l])[:3]))
+            out += self._parallel(
+                lambda a, b, st, l=l: self.lib.vdsl_dsm_build(pp, ptr, l, a, b, dsm.ctypes.data,
+                                                              ctypes.byref(st)),
+                nvox, min(nvox, 8 * self.threads))
+        del keep
+        return dsm, out
+
+    def _render(self, params, ndsm, scene_data):
+        stats = RenderStats()
+        keep, ptr = self._data_ptr(scene_data)
+        t0 = time.perf_counter()
+        dsm_ptr = None
+        if ndsm:
+            dsm, sts = self.build_dsm(params, ndsm, scene_data)
+            for st in sts:
+                stats.merge(st)
+            dsm_ptr = dsm.ctypes.data
+        t1 = time.perf_counter()
+        rgba = np.zeros((params.height, params.width, 4), dtype=np.float32)
+        pp = ctypes.byref(params)
+        sts = self._parallel(
+            lambda a, b, st: self.lib.vdsl_render_rows_ex(pp, ptr, dsm_ptr, a, b,
+                                                          rgba.ctypes.data, ctypes.byref(st)),
+            params.height, min(params.height, 8 * self.threads))
+        t2 = time.perf_counter()
+        for st in sts:
+            stats.merge(st)
+        stats.dsm_seconds, stats.render_seconds = t1 - t0, t2 - t1
+        del keep
+        return rgba, stats
+
+
+class CLScene(_Scene):
+    """A scene compiled with the OpenCL marcher."""
+    backend = "opencl"
+
+    def __init__(self, prelude: str, context=None, options: Sequence[str] = ()):
+        import pyopencl as cl
+        from ..backends.opencl import build_program
+        self.ctx = context or get_cl_context()
+        self.queue = cl.CommandQueue(self.ctx)
+        self.source = opencl_source(prelude)
+        if context is None:
+            self.program = build_program(self.source, list(options))
+        else:
+            self.program = cl.Program(self.ctx, self.source).build(options=list(options))
+        mf = cl.mem_flags
+        out = np.zeros(16, dtype=np.int32)
+        buf = cl.Buffer(self.ctx, mf.WRITE_ONLY, out.nbytes)
+        self.program.vdsl_config_kernel(self.queue, (1,), None, buf)
+        cl.enqueue_copy(self.queue, out, buf)
+        self.config = dict(zip(_CONFIG_KEYS, out[:9].tolist()))
+        self.program.vdsl_params_size_kernel(self.queue, (1,), None, buf)
+        cl.enqueue_copy(self.queue, out, buf)
+        if out[0] != ctypes.sizeof(RenderParams):
+            raise InternalError(f"vdsl_render_params layout mismatch: OpenCL {out[0]} bytes, "
+                                f"host {ctypes.sizeof(RenderParams)}")
+        self._render_k = self.program.vdsl_render_kernel
+        self._dsm_k = self.program.vdsl_dsm_kernel
+
+    def _render(self, params, ndsm, scene_data):
+        import pyopencl as cl
+        mf = cl.mem_flags
+        stats = RenderStats()
+        pbytes = np.frombuffer(bytes(params), dtype=np.uint8)
+        d_p = cl.Buffer(self.ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=pbytes)
+        data = (np.ascontiguousarray(scene_data) if scene_data is not None
+                else np.zeros(1, np.float32))
+        d_scene = cl.Buffer(self.ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=data)
+        st = np.zeros(8, dtype=np.int32)
+        d_st = cl.Buffer(self.ctx, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=st)
+        d_dsm = cl.Buffer(self.ctx, mf.READ_WRITE, max(ndsm, 1) * 4)
+        t0 = time.perf_counter()
+        for l in range(params.num_lights):
+            if params.light_shadow[l] != SHADOW["dsm"] or params.dsm_dims[l][0] == 0:
+                continue
+            nvox = int(np.prod(list(params.dsm_dims[l])[:3]))
+            self._dsm_k(self.queue, (nvox,), None, d_p, d_scene, np.int32(l), d_dsm, d_st)
+        self.queue.finish()
+        t1 = time.perf_counter()
+        rgba = np.empty((params.height, params.width, 4), dtype=np.float32)
+        d_out = cl.Buffer(self.ctx, mf.WRITE_ONLY, rgba.nbytes)
+        self._render_k(self.queue, (params.width, params.height), None, d_p, d_scene, d_dsm,
+                       np.int32(1 if ndsm else 0), d_out, d_st)
+        cl.enqueue_copy(self.queue, rgba, d_out)
+        cl.enqueue_copy(self.queue, st, d_st)
+        self.queue.finish()
+        t2 = time.perf_counter()
+        stats.nan_count = int(st[0])
+        if st[1]:
+            stats.first_nan = tuple(float(x) for x in st[2:5].view(np.float32))
+        stats.nonfinite_count = int(st[5])
+        stats.dsm_seconds, stats.render_seconds = t1 - t0, t2 - t1
+        return rgba, stats
+
+
+def compile_scene(prelude: str, backend: str = "c", **kw) -> _Scene:
+    """Compile a scene prelude with the marcher: backend "c" (kw: name, threads) or
+    "opencl" (kw: context, options)."""
+    if backend == "c":
+        return CScene(prelude, **kw)
+    if backend == "opencl":
+        return CLScene(prelude, **kw)
+    raise ValueError(f"unknown marcher backend {backend!r} (c | opencl)")
+
+
+# ------------------------------------------------------------------------------------------
+# helpers for tests
+# ------------------------------------------------------------------------------------------
+def ray_box(lo, hi, o, d):
+    """C ray-AABB intersection: (t0, t1) or None."""
+    lib = host_library()
+    F3 = ctypes.c_float * 3
+    t = (ctypes.c_float * 2)()
+    ok = lib.vdsl_test_ray_box(F3(*lo), F3(*hi), F3(*o), F3(*d), t)
+    return (t[0], t[1]) if ok else None
+
+
+def segments(boxes, o, d, t_lo=0.0, t_hi=float("inf")):
+    """The C segment iteration (corrected algorithms 1-2) over boxes [(lo, hi), ...]."""
+    lib = host_library()
+    p = RenderParams()
+    p.num_volumes = len(boxes)
+    for i, (lo, hi) in enumerate(boxes):
+        p.vol_lo[i][:3] = list(lo)
+        p.vol_hi[i][:3] = list(hi)
+    F3 = ctypes.c_float * 3
+    out = (ctypes.c_float * 256)()
+    n = lib.vdsl_test_segments(ctypes.byref(p), F3(*o), F3(*d), t_lo, t_hi, out, 128)
+    if n < 0:
+        raise InternalError("segment iteration did not terminate")
+    return [(out[2 * i], out[2 * i + 1]) for i in range(min(n, 128))]
+
+
+def phase(kind: str, cos_theta, *params) -> np.ndarray:
+    """The marcher's phase function (runtime-selected) at cos_theta (double)."""
+    lib = host_library()
+    c = np.ascontiguousarray(cos_theta, dtype=np.float64)
+    out = np.empty_like(c)
+    settings = RenderSettings(width=1, height=1, phase=(kind, *params))
+    p, _ = make_params(Camera(), [Volume((0, 0, 0), (1, 1, 1))], [], settings)
+    lib.vdsl_test_phase(ctypes.byref(p), c.ctypes.data, out.ctypes.data, c.size)
+    return out
+
+
+def camera_ray(camera: Camera, width: int, height: int, px: float, py: float):
+    """Unit direction of the ray through image point (px, py) (pixels, (0,0) top-left)."""
+    lib = host_library()
+    p, _ = make_params(camera, [Volume((0, 0, 0), (1, 1, 1))], [],
+                       RenderSettings(width=width, height=height))
+    out = (ctypes.c_float * 3)()
+    lib.vdsl_test_camera_ray(ctypes.byref(p), px, py, out)
+    return np.array(out[:], dtype=np.float64)
