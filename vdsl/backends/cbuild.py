@@ -16,7 +16,10 @@ from pathlib import Path
 
 from ..errors import InternalError
 
-CFLAGS = ["-O3", "-std=c99", "-fPIC", "-shared", "-fno-math-errno", "-march=native"]
+CFLAGS = ["-std=c99", "-fPIC", "-shared", "-fno-math-errno", "-march=native", "-fopenmp-simd"]
+# gcc's optimiser is superlinear on very long functions: a 7,500-operation field takes ~20 s at
+# -O2 and ~3 s at -O1 for ~15% slower code. Sources above this size build at -O1.
+LARGE_SOURCE = 400_000
 _loaded: dict[str, ctypes.CDLL] = {}
 
 
@@ -52,7 +55,9 @@ def build_library(sources: dict[str, str], *, name: str = "lib", include_dirs: l
                   extra_flags: list[str] = ()) -> Path:
     """Compile {filename: text} into one shared library and return its path (cached)."""
     include_dirs = [Path(d) for d in include_dirs]
-    flags = CFLAGS + list(extra_flags) + [f"-I{d}" for d in include_dirs]
+    size = sum(len(t) for t in sources.values())
+    opt = ["-O1"] if size > LARGE_SOURCE else ["-O2"]
+    flags = CFLAGS + opt + list(extra_flags) + [f"-I{d}" for d in include_dirs]
     key = _key(sources, flags, include_dirs)
     out = cache_dir() / f"{name}-{key}.so"
     if out.exists():

@@ -26,10 +26,17 @@ class Dialect:
     point_qualifier: str                    # storage class of point functions
     batch: str                              # template: batch entry over a point array
     grid: str                               # template: batch entry over a regular grid
-    public: str                             # qualifier of exported point functions
+    public: str                             # template: the exported point function
+
+
+# libm's fmin/fmax are calls unless -ffast-math; these keep fmin's NaN rule (a NaN argument
+# yields the other one) yet compile to vector blends.
+_C_OWN = {"fmin": "vdsl_fmin", "fmax": "vdsl_fmax"}
 
 
 def _c_math(fn: str, precision: str) -> str:
+    if fn in _C_OWN:
+        return _C_OWN[fn]
     return fn + "f" if precision == "float32" else fn
 
 
@@ -42,6 +49,11 @@ _C_PRELUDE = """#include <math.h>
 typedef {real} vdsl_real;
 #ifndef VDSL_INLINE
 #define VDSL_INLINE static inline
+#endif
+#ifndef VDSL_FMINMAX
+#define VDSL_FMINMAX
+VDSL_INLINE vdsl_real vdsl_fmin(vdsl_real a, vdsl_real b) {{ return (a < b || b != b) ? a : b; }}
+VDSL_INLINE vdsl_real vdsl_fmax(vdsl_real a, vdsl_real b) {{ return (a > b || b != b) ? a : b; }}
 #endif
 """
 
@@ -63,19 +75,33 @@ C = Dialect(
     prelude=lambda p: _C_PRELUDE.format(real=_REAL[p]),
     math=_c_math,
     point_qualifier="VDSL_INLINE",
-    public="",
-    batch="""void {fn}_batch(int64_t n, const vdsl_real *xyz, vdsl_real *out) {{
+    # the body is inlined once, into the batch loop (so it vectorises); point and grid entries
+    # go through the batch entry
+    public="""void {fn}(vdsl_real x, vdsl_real y, vdsl_real z, vdsl_real *out) {{
+  const vdsl_real p[3] = {{x, y, z}};
+  {fn}_batch(1, p, out);
+}}
+""",
+    batch="""void {fn}_batch(int64_t n, const vdsl_real *restrict xyz, vdsl_real *restrict out) {{
+  #pragma omp simd
   for (int64_t i = 0; i < n; ++i)
     {fn}_eval(xyz[3 * i], xyz[3 * i + 1], xyz[3 * i + 2], out + {k} * i);
 }}
 """,
     grid="""void {fn}_grid(int64_t nx, int64_t ny, int64_t nz, const vdsl_real *origin,
     const vdsl_real *spacing, vdsl_real *out) {{
+  vdsl_real row[3 * 256];
   for (int64_t iz = 0; iz < nz; ++iz)
     for (int64_t iy = 0; iy < ny; ++iy)
-      for (int64_t ix = 0; ix < nx; ++ix)
-        {fn}_eval(origin[0] + (vdsl_real)ix * spacing[0], origin[1] + (vdsl_real)iy * spacing[1],
-                  origin[2] + (vdsl_real)iz * spacing[2], out + {k} * ((iz * ny + iy) * nx + ix));
+      for (int64_t i0 = 0; i0 < nx; i0 += 256) {{
+        const int64_t m = nx - i0 < 256 ? nx - i0 : 256;
+        for (int64_t i = 0; i < m; ++i) {{
+          row[3 * i] = origin[0] + (vdsl_real)(i0 + i) * spacing[0];
+          row[3 * i + 1] = origin[1] + (vdsl_real)iy * spacing[1];
+          row[3 * i + 2] = origin[2] + (vdsl_real)iz * spacing[2];
+        }}
+        {fn}_batch(m, row, out + {k} * ((iz * ny + iy) * nx + i0));
+      }}
 }}
 """,
 )
@@ -86,7 +112,10 @@ OPENCL = Dialect(
         real=_REAL[p], ext="#pragma OPENCL EXTENSION cl_khr_fp64 : enable\n" if p == "float64" else ""),
     math=_cl_math,
     point_qualifier="VDSL_INLINE",
-    public="VDSL_INLINE",
+    public="""VDSL_INLINE void {fn}(vdsl_real x, vdsl_real y, vdsl_real z, vdsl_real *out) {{
+  {fn}_eval(x, y, z, out);
+}}
+""",
     batch="""__kernel void {fn}_batch(__global const vdsl_real *xyz, __global vdsl_real *out, const long n) {{
   const long i = get_global_id(0);
   if (i >= n) return;
@@ -169,7 +198,6 @@ def render_point(fn: str, ssa: SSA, dialect: Dialect, precision: str, comment: s
 
 
 def render_entries(fn: str, ncomp: int, dialect: Dialect) -> str:
-    public = (f"{dialect.public + ' ' if dialect.public else ''}void {fn}(vdsl_real x, vdsl_real y, "
-              f"vdsl_real z, vdsl_real *out) {{ {fn}_eval(x, y, z, out); }}\n")
-    return (public + dialect.batch.format(fn=fn, k=ncomp)
+    # C: batch before the point and grid entries that call it
+    return (dialect.batch.format(fn=fn, k=ncomp) + dialect.public.format(fn=fn, k=ncomp)
             + dialect.grid.format(fn=fn, k=ncomp))
