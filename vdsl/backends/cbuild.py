@@ -16,7 +16,7 @@ from pathlib import Path
 
 from ..errors import InternalError
 
-CFLAGS = ["-std=c99", "-fPIC", "-shared", "-fno-math-errno", "-march=native", "-fopenmp-simd"]
+CFLAGS = ["-std=c99", "-fPIC", "-shared", "-fno-math-errno", "-march=native", "-fopenmp-simd", "-DVDSL_USE_OMP_SIMD"]
 # gcc's optimiser is superlinear on very long functions: a 7,500-operation field takes ~20 s at
 # -O2 and ~3 s at -O1 for ~15% slower code. Sources above this size build at -O1.
 LARGE_SOURCE = 400_000

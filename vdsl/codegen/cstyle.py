@@ -50,6 +50,13 @@ typedef {real} vdsl_real;
 #ifndef VDSL_INLINE
 #define VDSL_INLINE static inline
 #endif
+#ifndef VDSL_SIMD
+#ifdef VDSL_USE_OMP_SIMD
+#define VDSL_SIMD _Pragma("omp simd")
+#else
+#define VDSL_SIMD
+#endif
+#endif
 #ifndef VDSL_FMINMAX
 #define VDSL_FMINMAX
 VDSL_INLINE vdsl_real vdsl_fmin(vdsl_real a, vdsl_real b) {{ return (a < b || b != b) ? a : b; }}
@@ -83,7 +90,7 @@ C = Dialect(
 }}
 """,
     batch="""void {fn}_batch(int64_t n, const vdsl_real *restrict xyz, vdsl_real *restrict out) {{
-  #pragma omp simd
+  VDSL_SIMD
   for (int64_t i = 0; i < n; ++i)
     {fn}_eval(xyz[3 * i], xyz[3 * i + 1], xyz[3 * i + 2], out + {k} * i);
 }}

@@ -234,9 +234,9 @@ _LIST = [
     # grids (4)
     _f("grids", "stamp", [P("f", "scalar|color"), P("grid", "grid", V.GridSpec("sparse", 0.05, 8, 1)),
                           P("bounds", "aabb", OPTIONAL), P("blend", "blend", V.Blend("add")),
-                          P("interp", "int", 1, ge(1, 3), doc="interpolation half-width N (1 = trilinear)"),
-                          P("fd_order", "int", 2, Range(choices=(2, 4, 6, 8, 10, 12, 14, 16)),
-                            doc="finite-difference order 2N for grad")], "stamp",
+                          P("interp", "int", 1, ge(1, 4), doc="interpolation order N: 2N points per axis (1 = trilinear, eqs. 4.9-4.18)"),
+                          P("fd_order", "int", 1, ge(1, 8),
+                            doc="finite-difference order N: 2N points per axis (eqs. 4.21-4.28)")], "stamp",
        "samples f onto a grid and interpolates it back (a gridded field)", "4.6, algorithm 3; eqs. 4.18, 4.28"),
 ]
 

@@ -129,7 +129,9 @@ def _explain(e: UnexpectedInput, text: str) -> tuple[str, Span]:
             return (f"a declaration needs a kind: write 'scalar {tok.value} = ...' "
                     "(kinds: scalar, vector, matrix, color, sdf), or 'param "
                     f"{tok.value} = ...' for a constant"), here
-    if expected == {"NAME"} or (expected <= {"NAME", "LBRACE"} and "NAME" in expected):
+    if expected == {"NAME", "LBRACE"} and prev is not None:
+        return f"expected '{{' after '{prev.value}', got {describe_token(tok)}", here
+    if expected == {"NAME"}:
         after = f" after '{prev.value}'" if prev is not None else ""
         if tok.type in _KEYWORD_TYPES:
             return f"'{tok.value}' is a reserved word and cannot be used as a name", here
