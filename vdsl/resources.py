@@ -1,30 +1,30 @@
 """Where the non-Python parts live: grammar/, runtime_c/ and kernels/.
 
-In a checkout they sit at the top level; in an installed wheel they are package data
-(vdsl.grammar, vdsl.runtime_c, vdsl.kernels). Both are found the same way.
+In a checkout they sit at the top level, beside vdsl/; in an installed wheel they are package
+data inside vdsl/ (vdsl/grammar, vdsl/runtime_c, vdsl/kernels; see pyproject.toml).
 """
 from __future__ import annotations
 
-import importlib.resources
 from pathlib import Path
 
-_ROOT = Path(__file__).resolve().parent.parent
+_PKG = Path(__file__).resolve().parent
+_ROOT = _PKG.parent
 
 
-def _dir(package: str, folder: str) -> Path:
-    local = _ROOT / folder
-    if local.is_dir() and (_ROOT / "pyproject.toml").is_file():
-        return local
-    return Path(str(importlib.resources.files(package)))
+def _dir(folder: str) -> Path:
+    installed = _PKG / folder
+    if installed.is_dir():
+        return installed
+    return _ROOT / folder
 
 
 def grammar_dir() -> Path:
-    return _dir("vdsl.grammar", "grammar")
+    return _dir("grammar")
 
 
 def runtime_dir() -> Path:
-    return _dir("vdsl.runtime_c", "runtime_c")
+    return _dir("runtime_c")
 
 
 def kernels_dir() -> Path:
-    return _dir("vdsl.kernels", "kernels")
+    return _dir("kernels")
