@@ -11,7 +11,7 @@ __all__ = ["load", "loads", "Program", "Field", "VolError", "VolSyntaxError", "V
 
 
 def render(prog, **kw):
-    from .render import render as _render
+    from .renderer import render as _render
     return _render(prog, **kw)
 
 

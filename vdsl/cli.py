@@ -91,7 +91,7 @@ def cmd_eval(args) -> int:
 
 
 def cmd_render(args) -> int:
-    from .render import render_cli
+    from .renderer import render_cli
     return render_cli(args)
 
 

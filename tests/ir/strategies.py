@@ -26,7 +26,7 @@ KINKS = {
     "tan": lambda a: np.abs(np.cos(a)),
     "div": lambda a, b: np.abs(b),
 }
-SMOOTH = {"add", "sub", "mul", "neg", "exp", "sin", "cos"}
+SMOOTH = {"add", "sub", "mul", "neg", "exp", "sin", "cos", "assume"}
 
 # Domain-safe wrappers so generated expressions stay finite and moderate.
 UNARY = {

@@ -58,7 +58,8 @@ def test_simplification_keeps_values(expr, seed):
     assert np.array_equal(np.isnan(a), np.isnan(b))
     m = ~np.isnan(a)
     assert np.allclose(a[m], b[m], rtol=1e-12, atol=1e-12)
-    assert count_nodes([s]) <= count_nodes([expr])
+    ops = lambda r: sum(n.op != "const" for n in topo_order([r]))  # noqa: E731 (constants are free)
+    assert ops(s) <= ops(expr)
 
 
 def test_undefined_derivatives_have_finite_documented_values():

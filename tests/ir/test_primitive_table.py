@@ -31,12 +31,14 @@ def test_interval_rule_contains_samples(op):
     """The interval slot bounds the numpy slot on random boxes (soundness)."""
     p = PRIMITIVES[op]
     rng = np.random.default_rng(len(op))
-    attr = (3, 1) if op == "hashgrad" else None
+    attr = {"hashgrad": (3, 1), "assume": (-1.0, 1.0)}.get(op)
     for _ in range(50):
         c = rng.uniform(-3, 3, size=p.arity)
         w = rng.uniform(0, 2, size=p.arity)
         if op in ("sqrt", "log", "pow"):
             c[0] = abs(c[0]) + w[0]
+        if op == "assume":  # sound when the value lies in the assumed range, as it must
+            c, w = c / 8, w / 8
         lo, hi = c - w, c + w
         ivs = [(np.array([l]), np.array([h])) for l, h in zip(lo, hi)]
         if op == "select":
@@ -56,7 +58,7 @@ def test_total_ops_are_total():
     for op in TOTAL_OPS - {"const", "var"}:
         p = PRIMITIVES[op]
         args = [rng.uniform(-1e3, 1e3, 1000) for _ in range(p.arity)]
-        attr = (1, 0) if op == "hashgrad" else None
+        attr = {"hashgrad": (1, 0), "assume": (-1e3, 1e3)}.get(op)
         assert np.all(np.isfinite(p.numpy(*args, attr=attr))), op
 
 

@@ -1,7 +1,9 @@
 """LLVM IR from the same linear SSA, through llvmlite's IR builder.
 
-Every field entry becomes `void <fn>_batch(real* xyz, real* out, i64 n)`: a loop over points
-whose body is the SSA, one LLVM value per instruction. Operations are spelled by the primitive
+Every field entry becomes the ABI of docs/embedding.md: `void <fn>(real x, real y, real z,
+real* out)` whose body is the SSA (one LLVM value per instruction), and the loops
+`<fn>_batch(real* xyz, real* out, i64 n)` and `<fn>_grid(nx, ny, nz, origin, spacing, out)`
+into which it is inlined. Operations are spelled by the primitive
 table's `llvm` slot, which calls back into the small context object `_Ctx` for intrinsics and
 libm functions.
 """
@@ -51,33 +53,77 @@ def _body(cg: _Ctx, ssa: SSA, coords) -> list:
     return [operand(o) for o in ssa.outputs]
 
 
-def _batch_function(module: ir.Module, fn: str, ssa: SSA, real) -> None:
+def _point_function(module: ir.Module, fn: str, ssa: SSA, real) -> ir.Function:
+    """void <fn>(real x, real y, real z, real* out): the SSA body, inlined into the loops."""
+    ptr = real.as_pointer()
+    func = ir.Function(module, ir.FunctionType(ir.VoidType(), [real, real, real, ptr]), fn)
+    func.attributes.add("alwaysinline")
+    b = ir.IRBuilder(func.append_basic_block("entry"))
+    results = _body(_Ctx(module, b, real), ssa, list(func.args[:3]))
+    for c, v in enumerate(results):
+        b.store(v, b.gep(func.args[3], [ir.Constant(ir.IntType(64), c)]))
+    b.ret_void()
+    return func
+
+
+def _loop(b: ir.IRBuilder, func, n, body):
+    """for (i = 0; i < n; ++i) body(b, i)"""
+    i64 = ir.IntType(64)
+    pre = b.block
+    loop = func.append_basic_block("loop")
+    done = func.append_basic_block("done")
+    b.cbranch(b.icmp_signed(">", n, ir.Constant(i64, 0)), loop, done)
+    b.position_at_end(loop)
+    i = b.phi(i64)
+    i.add_incoming(ir.Constant(i64, 0), pre)
+    body(b, i)
+    nxt = b.add(i, ir.Constant(i64, 1))
+    i.add_incoming(nxt, b.block)
+    b.cbranch(b.icmp_signed("<", nxt, n), loop, done)
+    b.position_at_end(done)
+
+
+def _batch_function(module: ir.Module, fn: str, point: ir.Function, k: int, real) -> None:
     i64 = ir.IntType(64)
     ptr = real.as_pointer()
     func = ir.Function(module, ir.FunctionType(ir.VoidType(), [ptr, ptr, i64]), f"{fn}_batch")
     xyz, out, n = func.args
     xyz.add_attribute("noalias")
     out.add_attribute("noalias")
-    entry = func.append_basic_block("entry")
-    loop = func.append_basic_block("loop")
-    done = func.append_basic_block("done")
-    b = ir.IRBuilder(entry)
-    b.cbranch(b.icmp_signed(">", n, ir.Constant(i64, 0)), loop, done)
-    b.position_at_end(loop)
-    i = b.phi(i64, "i")
-    i.add_incoming(ir.Constant(i64, 0), entry)
-    base = b.mul(i, ir.Constant(i64, 3))
-    coords = [b.load(b.gep(xyz, [b.add(base, ir.Constant(i64, c))])) for c in range(3)]
-    cg = _Ctx(module, b, real)
-    results = _body(cg, ssa, coords)
-    k = len(results)
-    obase = b.mul(i, ir.Constant(i64, k))
-    for c, v in enumerate(results):
-        b.store(v, b.gep(out, [b.add(obase, ir.Constant(i64, c))]))
-    nxt = b.add(i, ir.Constant(i64, 1))
-    i.add_incoming(nxt, b.block)
-    b.cbranch(b.icmp_signed("<", nxt, n), loop, done)
-    b.position_at_end(done)
+    b = ir.IRBuilder(func.append_basic_block("entry"))
+
+    def body(b, i):
+        base = b.mul(i, ir.Constant(i64, 3))
+        coords = [b.load(b.gep(xyz, [b.add(base, ir.Constant(i64, c))])) for c in range(3)]
+        b.call(point, coords + [b.gep(out, [b.mul(i, ir.Constant(i64, k))])])
+
+    _loop(b, func, n, body)
+    b.ret_void()
+
+
+def _grid_function(module: ir.Module, fn: str, point: ir.Function, k: int, real) -> None:
+    """<fn>_grid(nx, ny, nz, origin, spacing, out): points origin + (i, j, k) * spacing, i fastest."""
+    i64 = ir.IntType(64)
+    ptr = real.as_pointer()
+    func = ir.Function(module, ir.FunctionType(ir.VoidType(), [i64, i64, i64, ptr, ptr, ptr]), f"{fn}_grid")
+    nx, ny, nz, origin, spacing, out = func.args
+    b = ir.IRBuilder(func.append_basic_block("entry"))
+    o = [b.load(b.gep(origin, [ir.Constant(i64, c)])) for c in range(3)]
+    h = [b.load(b.gep(spacing, [ir.Constant(i64, c)])) for c in range(3)]
+
+    def coord(b, c, idx):
+        return b.fadd(o[c], b.fmul(b.sitofp(idx, real), h[c]))
+
+    def over_z(b, iz):
+        def over_y(b, iy):
+            def over_x(b, ix):
+                lin = b.add(b.mul(b.add(b.mul(iz, ny), iy), nx), ix)
+                b.call(point, [coord(b, 0, ix), coord(b, 1, iy), coord(b, 2, iz),
+                               b.gep(out, [b.mul(lin, ir.Constant(i64, k))])])
+            _loop(b, func, nx, over_x)
+        _loop(b, func, ny, over_y)
+
+    _loop(b, func, nz, over_z)
     b.ret_void()
 
 
@@ -85,7 +131,9 @@ def emit_module(fields: list[FieldIR], precision: str = "float32", name: str = "
     module = ir.Module(name=name)
     real = _REAL[precision]
     for fn, _what, ssa in linearised(fields):
-        _batch_function(module, fn, ssa, real)
+        point = _point_function(module, fn, ssa, real)
+        _batch_function(module, fn, point, len(ssa.outputs), real)
+        _grid_function(module, fn, point, len(ssa.outputs), real)
     return module
 
 

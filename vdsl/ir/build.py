@@ -34,6 +34,7 @@ def max_(a, b): return make("max", (_n(a), _n(b)))
 def gt(a, b): return make("gt", (_n(a), _n(b)))
 def ge(a, b): return make("ge", (_n(a), _n(b)))
 def select(c, a, b): return make("select", (_n(c), _n(a), _n(b)))
+def assume(a, lo: float, hi: float): return make("assume", (_n(a),), (float(lo), float(hi)))
 def hashgrad(ix, iy, iz, seed: int, comp: int):
     return make("hashgrad", (_n(ix), _n(iy), _n(iz)), (int(seed), int(comp)))
 

@@ -110,11 +110,13 @@ def perlin_node(seed: int, p=VARS):
     def lerp(t, a, b):
         return B.add(a, B.mul(t, B.sub(b, a)))
 
+    # |g·d| <= |g| |d| <= √2 · √3 at every corner, and the fade weights are convex, so
+    # |noise| <= √6: a proven range for interval analysis (bounds inference, stamping).
     x00 = lerp(u[0], corner[0, 0, 0], corner[1, 0, 0])
     x10 = lerp(u[0], corner[0, 1, 0], corner[1, 1, 0])
     x01 = lerp(u[0], corner[0, 0, 1], corner[1, 0, 1])
     x11 = lerp(u[0], corner[0, 1, 1], corner[1, 1, 1])
-    return lerp(u[2], lerp(u[1], x00, x10), lerp(u[1], x01, x11))
+    return B.assume(lerp(u[2], lerp(u[1], x00, x10), lerp(u[1], x01, x11)), -math.sqrt(6), math.sqrt(6))
 
 
 def fractal_of(noise: FieldValue, octaves: int, r: float, freq: float, fjump: float, offset) -> FieldValue:

@@ -43,7 +43,8 @@ class Primitive:
 # ---- interval helpers ------------------------------------------------------------------------
 
 def _iv_mul(a, b):
-    p = np.stack([a[0] * b[0], a[0] * b[1], a[1] * b[0], a[1] * b[1]])
+    with np.errstate(invalid="ignore"):
+        p = np.stack([a[0] * b[0], a[0] * b[1], a[1] * b[0], a[1] * b[1]])
     p = np.where(np.isnan(p), 0.0, p)  # 0 * inf inside an interval product: the product is 0 there
     return p.min(axis=0), p.max(axis=0)
 
@@ -226,6 +227,13 @@ PRIMITIVES: dict[str, Primitive] = {p.name: p for p in [
        lambda n, g: (None, B.select(n.args[0], g, 0.0), B.select(n.args[0], 0.0, g)),
        _iv_select, "({0} != 0 ? {1} : {2})",
        lambda cg, a, t: cg.b.select(cg.b.fcmp_unordered("!=", a[0], cg.const(0.0)), a[1], a[2])),
+    # assume(v; lo, hi): the identity, with the proven range [lo, hi] of v for interval analysis
+    # (e.g. Perlin noise, which interval arithmetic alone cannot bound). Values are not clamped.
+    _p("assume", 1, "scalar -> scalar (identity with a known range)",
+       lambda a, attr=None: a,
+       lambda n, g: (g,),
+       lambda a, attr=None: (np.clip(a[0], attr[0], attr[1]), np.clip(a[1], attr[0], attr[1])),
+       "({0})", lambda cg, a, t: a[0]),
     _p("hashgrad", 3, "scalar, scalar, scalar -> scalar (lattice gradient component)",
        lambda ix, iy, iz, attr=None: H.hashgrad_numpy(ix, iy, iz, attr[0], attr[1]),
        lambda n, g: (None, None, None),
@@ -244,5 +252,5 @@ def primitive(op: str) -> Primitive:
 # Operations that map finite arguments to finite results (overflow aside). The simplifier
 # may fold x*0 -> 0 and x-x -> 0 only when x is built from these alone, so a rewrite never
 # hides a NaN or an Inf that the unsimplified expression would produce.
-TOTAL_OPS = frozenset({"const", "var", "add", "sub", "mul", "neg", "sin", "cos", "abs", "floor",
+TOTAL_OPS = frozenset({"const", "var", "add", "sub", "mul", "neg", "sin", "cos", "abs", "floor", "assume",
                        "min", "max", "gt", "ge", "select", "hashgrad"})

@@ -262,6 +262,22 @@ def opencl_source(prelude: str) -> str:
     return inline_includes(text, [kernels_dir(), runtime_dir()]) + _CONFIG_KERNEL
 
 
+def _build_cl(ctx, source: str, options: list[str]):
+    """Build an OpenCL program (binaries cached by pyopencl under vdsl's cache folder)."""
+    import hashlib
+
+    import pyopencl as cl
+    from ..backends.cbuild import cache_dir
+    folder = cache_dir() / "opencl"
+    folder.mkdir(parents=True, exist_ok=True)
+    try:
+        return cl.Program(ctx, source).build(options=options, cache_dir=str(folder))
+    except cl.RuntimeError as exc:
+        path = folder / f"failed-march-{hashlib.sha256(source.encode()).hexdigest()[:16]}.cl"
+        path.write_text(source)
+        raise InternalError(f"marcher OpenCL source failed to build; saved in {path}\n{exc}") from None
+
+
 def get_cl_context():
     """The OpenCL context (vdsl.runtime.opencl_device, shared with the OpenCL backend)."""
     from .opencl_device import get_context
@@ -491,14 +507,10 @@ class CLScene(_Scene):
 
     def __init__(self, prelude: str, context=None, options: Sequence[str] = ()):
         import pyopencl as cl
-        from ..backends.opencl import build_program
         self.ctx = context or get_cl_context()
         self.queue = cl.CommandQueue(self.ctx)
         self.source = opencl_source(prelude)
-        if context is None:
-            self.program = build_program(self.source, list(options))
-        else:
-            self.program = cl.Program(self.ctx, self.source).build(options=list(options))
+        self.program = _build_cl(self.ctx, self.source, list(options))
         mf = cl.mem_flags
         out = np.zeros(16, dtype=np.int32)
         buf = cl.Buffer(self.ctx, mf.WRITE_ONLY, out.nbytes)
