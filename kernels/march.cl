@@ -1,0 +1,52 @@
+/* OpenCL entry points of the vdsl marcher.  Compiled as: <scene prelude> #include "march.cl"
+ * (vdsl/runtime/march.py inlines the includes from kernels/ and runtime_c/).
+ *
+ *   vdsl_render_kernel: global size (width, height); one work-item per pixel.
+ *   vdsl_dsm_kernel:    global size (number of DSM vertices of `light`).
+ *   vdsl_params_size_kernel: writes sizeof(vdsl_render_params), to check the host layout.
+ *
+ * stats: int[8] = [nan_count, have_first, x, y, z (float bits), nonfinite_count, 0, 0];
+ * "first" NaN location is the first one to win an atomic race (any NaN location).
+ */
+#include "march.c"
+
+VDSL_INLINE void vdsl_cl_flush(const vdsl_acc *a, __global int *stats) {
+    if (a->nan_count) {
+        atomic_add(&stats[0], a->nan_count);
+        if (a->have_first && atomic_cmpxchg(&stats[1], 0, 1) == 0) {
+            stats[2] = as_int(a->fx);
+            stats[3] = as_int(a->fy);
+            stats[4] = as_int(a->fz);
+        }
+    }
+    if (a->nonfinite_count) atomic_add(&stats[5], a->nonfinite_count);
+}
+
+__kernel void vdsl_render_kernel(__global const vdsl_render_params *p, VDSL_SCENE_DATA_T scene,
+                                 __global const float *dsm, int use_dsm,
+                                 __global float *rgba, __global int *stats) {
+    int px = (int)get_global_id(0), py = (int)get_global_id(1);
+    if (px >= p->width || py >= p->height) return;
+    vdsl_acc acc;
+    vdsl_acc_init(&acc);
+    float out[4];
+    vdsl_march_pixel(p, scene, use_dsm ? dsm : 0, px, py, out, &acc);
+    __global float *o = rgba + ((size_t)py * (size_t)p->width + (size_t)px) * 4;
+    o[0] = out[0]; o[1] = out[1]; o[2] = out[2]; o[3] = out[3];
+    vdsl_cl_flush(&acc, stats);
+}
+
+__kernel void vdsl_dsm_kernel(__global const vdsl_render_params *p, VDSL_SCENE_DATA_T scene,
+                              int light, __global float *dsm, __global int *stats) {
+    long idx = (long)get_global_id(0);
+    long n = (long)p->dsm_dims[light][0] * p->dsm_dims[light][1] * p->dsm_dims[light][2];
+    if (idx >= n) return;
+    vdsl_acc acc;
+    vdsl_acc_init(&acc);
+    dsm[p->dsm_offset[light] + idx] = vdsl_dsm_vertex(p, scene, light, idx, &acc);
+    vdsl_cl_flush(&acc, stats);
+}
+
+__kernel void vdsl_params_size_kernel(__global int *out) {
+    out[0] = (int)sizeof(vdsl_render_params);
+}

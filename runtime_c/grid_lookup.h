@@ -1,0 +1,406 @@
+/* Grid layout and inline lookups, one source for C99 and OpenCL C (see docs/grids.md).
+ *
+ * A grid is three flat, pointer-free arrays that move unchanged between host and device:
+ *   vdsl_grid_header  h      small POD header (sizes, transform, background)
+ *   int32_t           index  block index (empty for dense grids)
+ *   vdsl_real         data   voxel payload, `channels` values per voxel (1 = float, 4 = RGBA)
+ *
+ * Kinds:
+ *   VDSL_GRID_DENSE   data[(i + nx*(j + ny*k))*channels + c]
+ *   VDSL_GRID_SPARSE1 index[bi + bx*(bj + by*bk)] = block number b or -1 (empty, background);
+ *                     the block's B^3 voxels are data[(b*B^3 + li + B*(lj + B*lk))*channels + c]
+ *                     with (bi,li) = (i >> log2_block, i & (B-1)) and likewise for j, k
+ *   VDSL_GRID_SPARSE2 index[0 .. ntop) is the top level: index[ti + tx*(tj + ty*tk)] = tile
+ *                     number t or -1, ti = bi >> log2_tile; tile t's T^3 block entries are
+ *                     index[ntop + t*T^3 + (bi&(T-1)) + T*((bj&(T-1)) + T*(bk&(T-1)))], each
+ *                     a block number or -1, then data as for SPARSE1.
+ * All voxel, block and element offsets are computed in int64_t (2750^3 = 2.1e10 voxels is
+ * fine); block and tile numbers are int32 (at most 2^31-1 of each).
+ *
+ * Sample positions: voxel (i,j,k) is a cell; its sample sits at the cell CENTRE
+ *   x_ijk = origin + (i + 1/2, j + 1/2, k + 1/2) * voxel_size
+ * so `origin` is the world position of the grid's lower-left-back corner and the grid covers
+ * [origin, origin + n*voxel_size). The continuous "cell coordinate" is c = (x - origin)/voxel_size
+ * (stored as a multiply by inv_voxel_size); sample i sits at c = i + 1/2.
+ *
+ * Floating point: every multiply-add is an explicit fma and there are no divisions, so C and
+ * OpenCL give bit-identical results whatever the contraction settings.
+ *
+ * Build with -DVDSL_GRID_DOUBLE for a float64 variant (vdsl_real = double) used by the tests;
+ * the OpenCL kernels use the default float build.
+ */
+#ifndef VDSL_GRID_LOOKUP_H
+#define VDSL_GRID_LOOKUP_H
+
+#include "vdsl_platform.h"
+#include "grid_coeffs.h"
+
+#if defined(VDSL_GRID_DOUBLE)
+  #ifdef VDSL_OPENCL
+    #pragma OPENCL EXTENSION cl_khr_fp64 : enable
+  #endif
+  typedef double vdsl_real;
+  #define VDSL_FLOOR floor
+  #define VDSL_FMA fma
+  #define VDSL_SQRT sqrt
+#else
+  typedef float vdsl_real;
+  #ifdef VDSL_OPENCL
+    #define VDSL_FLOOR floor
+    #define VDSL_FMA fma
+    #define VDSL_SQRT sqrt
+  #else
+    #define VDSL_FLOOR floorf
+    #define VDSL_FMA fmaf
+    #define VDSL_SQRT sqrtf
+  #endif
+#endif
+
+#ifdef VDSL_OPENCL
+  #define VDSL_TABLE __constant
+#else
+  #define VDSL_TABLE static const
+#endif
+
+#define VDSL_GRID_DENSE 0
+#define VDSL_GRID_SPARSE1 1
+#define VDSL_GRID_SPARSE2 2
+
+#define VDSL_BOUNDARY_BACKGROUND 0 /* outside [0,n) reads the background value */
+#define VDSL_BOUNDARY_CLAMP 1      /* indices are clamped to [0, n-1] */
+
+#define VDSL_MAX_CHANNELS 4
+
+typedef struct vdsl_grid_header {
+    int64_t nvoxels;      /* nx*ny*nz */
+    int64_t ntop;         /* SPARSE1: bx*by*bz; SPARSE2: tx*ty*tz (top-level entries) */
+    int64_t index_len;    /* int32 entries used in index */
+    int64_t data_len;     /* vdsl_real entries used in data */
+    int32_t kind;         /* VDSL_GRID_DENSE / SPARSE1 / SPARSE2 */
+    int32_t channels;     /* 1 or 4 */
+    int32_t log2_block;   /* B = 1 << log2_block voxels per block edge */
+    int32_t log2_tile;    /* T = 1 << log2_tile blocks per tile edge (SPARSE2) */
+    int32_t nx, ny, nz;   /* voxels per axis */
+    int32_t bx, by, bz;   /* blocks per axis, ceil(n / B) */
+    int32_t tx, ty, tz;   /* tiles per axis, ceil(b / T) (SPARSE2, else 0) */
+    int32_t nblocks;      /* blocks allocated */
+    int32_t ntiles;       /* tiles allocated (SPARSE2) */
+    int32_t pad0;
+    vdsl_real background[4];
+    vdsl_real origin[3];
+    vdsl_real voxel_size[3];
+    vdsl_real inv_voxel_size[3];
+    vdsl_real pad1[3];
+} vdsl_grid_header;
+
+/* Element offset in data of voxel (i,j,k)'s first channel, or -1 where the value is the
+ * background (outside the grid or in an unallocated block/tile). */
+VDSL_INLINE int64_t vdsl_grid_offset(const VDSL_GLOBAL vdsl_grid_header *h,
+                                     const VDSL_GLOBAL int32_t *index,
+                                     int64_t i, int64_t j, int64_t k)
+{
+    if ((uint64_t)i >= (uint64_t)h->nx || (uint64_t)j >= (uint64_t)h->ny ||
+        (uint64_t)k >= (uint64_t)h->nz)
+        return -1;
+    if (h->kind == VDSL_GRID_DENSE)
+        return (i + (int64_t)h->nx * (j + (int64_t)h->ny * k)) * h->channels;
+    {
+        const int32_t lb = h->log2_block;
+        const int64_t m = ((int64_t)1 << lb) - 1;
+        const int64_t bi = i >> lb, bj = j >> lb, bk = k >> lb;
+        int32_t b;
+        if (h->kind == VDSL_GRID_SPARSE1) {
+            b = index[bi + (int64_t)h->bx * (bj + (int64_t)h->by * bk)];
+        } else {
+            const int32_t lt = h->log2_tile;
+            const int64_t tm = ((int64_t)1 << lt) - 1;
+            const int32_t t = index[(bi >> lt) + (int64_t)h->tx * ((bj >> lt) + (int64_t)h->ty * (bk >> lt))];
+            if (t < 0)
+                return -1;
+            b = index[h->ntop + ((int64_t)t << (3 * lt)) +
+                      ((bi & tm) | ((bj & tm) << lt) | ((bk & tm) << (2 * lt)))];
+        }
+        if (b < 0)
+            return -1;
+        return (((int64_t)b << (3 * lb)) + ((i & m) | ((j & m) << lb) | ((k & m) << (2 * lb)))) *
+               h->channels;
+    }
+}
+
+/* Value of channel c at voxel (i,j,k) (background where unallocated or outside). */
+VDSL_INLINE vdsl_real vdsl_grid_lookup_c(const VDSL_GLOBAL vdsl_grid_header *h,
+                                         const VDSL_GLOBAL int32_t *index,
+                                         const VDSL_GLOBAL vdsl_real *data,
+                                         int64_t i, int64_t j, int64_t k, int c)
+{
+    const int64_t o = vdsl_grid_offset(h, index, i, j, k);
+    return o < 0 ? h->background[c] : data[o + c];
+}
+
+/* Channel 0 at voxel (i,j,k). */
+VDSL_INLINE vdsl_real vdsl_grid_lookup(const VDSL_GLOBAL vdsl_grid_header *h,
+                                       const VDSL_GLOBAL int32_t *index,
+                                       const VDSL_GLOBAL vdsl_real *data,
+                                       int64_t i, int64_t j, int64_t k)
+{
+    return vdsl_grid_lookup_c(h, index, data, i, j, k, 0);
+}
+
+VDSL_INLINE int64_t vdsl_grid_clampi(int64_t i, int32_t n)
+{
+    return i < 0 ? 0 : (i >= n ? (int64_t)n - 1 : i);
+}
+
+/* Offset of a voxel under a boundary rule. */
+VDSL_INLINE int64_t vdsl_grid_offset_b(const VDSL_GLOBAL vdsl_grid_header *h,
+                                       const VDSL_GLOBAL int32_t *index,
+                                       int64_t i, int64_t j, int64_t k, int boundary)
+{
+    if (boundary == VDSL_BOUNDARY_CLAMP) {
+        i = vdsl_grid_clampi(i, h->nx);
+        j = vdsl_grid_clampi(j, h->ny);
+        k = vdsl_grid_clampi(k, h->nz);
+    }
+    return vdsl_grid_offset(h, index, i, j, k);
+}
+
+/* Keeps a cell coordinate castable to int64 (NaN and far-away points land far outside). */
+#define VDSL_GRID_COORD_LIMIT ((vdsl_real)4.0e9)
+VDSL_INLINE vdsl_real vdsl_grid_sane(vdsl_real u)
+{
+    return !(u >= -VDSL_GRID_COORD_LIMIT) ? -VDSL_GRID_COORD_LIMIT
+                                          : (u > VDSL_GRID_COORD_LIMIT ? VDSL_GRID_COORD_LIMIT : u);
+}
+
+/* World position -> cell coordinate (sample i at i + 1/2). */
+VDSL_INLINE void vdsl_grid_world_to_cell(const VDSL_GLOBAL vdsl_grid_header *h,
+                                         vdsl_real x, vdsl_real y, vdsl_real z, vdsl_real *c)
+{
+    c[0] = (x - h->origin[0]) * h->inv_voxel_size[0];
+    c[1] = (y - h->origin[1]) * h->inv_voxel_size[1];
+    c[2] = (z - h->origin[2]) * h->inv_voxel_size[2];
+}
+
+/* Trilinear interpolation (seed section 4.1) at cell coordinate (cx,cy,cz); writes channels
+ * values to out. */
+VDSL_INLINE void vdsl_grid_sample_linear_cell(const VDSL_GLOBAL vdsl_grid_header *h,
+                                              const VDSL_GLOBAL int32_t *index,
+                                              const VDSL_GLOBAL vdsl_real *data,
+                                              vdsl_real cx, vdsl_real cy, vdsl_real cz,
+                                              int boundary, vdsl_real *out)
+{
+    const vdsl_real ux = vdsl_grid_sane(cx - (vdsl_real)0.5), uy = vdsl_grid_sane(cy - (vdsl_real)0.5),
+                    uz = vdsl_grid_sane(cz - (vdsl_real)0.5);
+    const vdsl_real fx = VDSL_FLOOR(ux), fy = VDSL_FLOOR(uy), fz = VDSL_FLOOR(uz);
+    const vdsl_real wx = ux - fx, wy = uy - fy, wz = uz - fz;
+    const int64_t i = (int64_t)fx, j = (int64_t)fy, k = (int64_t)fz;
+    int64_t o[8];
+    int n, c;
+    for (n = 0; n < 8; n++)
+        o[n] = vdsl_grid_offset_b(h, index, i + (n & 1), j + ((n >> 1) & 1), k + ((n >> 2) & 1),
+                                  boundary);
+    for (c = 0; c < h->channels; c++) {
+        vdsl_real g[8];
+        vdsl_real a0, a1, a2, a3, b0, b1;
+        for (n = 0; n < 8; n++)
+            g[n] = o[n] < 0 ? h->background[c] : data[o[n] + c];
+        a0 = VDSL_FMA(wx, g[1] - g[0], g[0]);
+        a1 = VDSL_FMA(wx, g[3] - g[2], g[2]);
+        a2 = VDSL_FMA(wx, g[5] - g[4], g[4]);
+        a3 = VDSL_FMA(wx, g[7] - g[6], g[6]);
+        b0 = VDSL_FMA(wy, a1 - a0, a0);
+        b1 = VDSL_FMA(wy, a3 - a2, a2);
+        out[c] = VDSL_FMA(wz, b1 - b0, b0);
+    }
+}
+
+/* Trilinear sample of channel 0 at world (x,y,z), background outside. */
+VDSL_INLINE vdsl_real vdsl_grid_sample_linear(const VDSL_GLOBAL vdsl_grid_header *h,
+                                              const VDSL_GLOBAL int32_t *index,
+                                              const VDSL_GLOBAL vdsl_real *data,
+                                              vdsl_real x, vdsl_real y, vdsl_real z)
+{
+    vdsl_real c[3], out[VDSL_MAX_CHANNELS];
+    vdsl_grid_world_to_cell(h, x, y, z, c);
+    vdsl_grid_sample_linear_cell(h, index, data, c[0], c[1], c[2], VDSL_BOUNDARY_BACKGROUND, out);
+    return out[0];
+}
+
+VDSL_TABLE vdsl_real vdsl_lagrange_table[] = VDSL_LAGRANGE_TABLE_INIT;
+VDSL_TABLE vdsl_real vdsl_fd_table[] = VDSL_FD_TABLE_INIT;
+
+/* The 2N weights w_j(t), j = -N+1..N, of order-N interpolation (eq. 4.15, Horner). */
+VDSL_INLINE void vdsl_lagrange_weights(int order, vdsl_real t, vdsl_real *w)
+{
+    const int n2 = 2 * order;
+    const int base = VDSL_LAGRANGE_OFFSET(order);
+    int jj, r;
+    for (jj = 0; jj < n2; jj++) {
+        vdsl_real acc = vdsl_lagrange_table[base + jj * n2 + n2 - 1];
+        for (r = n2 - 2; r >= 0; r--)
+            acc = VDSL_FMA(acc, t, vdsl_lagrange_table[base + jj * n2 + r]);
+        w[jj] = acc;
+    }
+}
+
+/* Order-N interpolation (eq. 4.18) at cell coordinate; order 1 is trilinear. order is
+ * clamped to 1..VDSL_MAX_INTERP_ORDER. */
+VDSL_INLINE void vdsl_grid_sample_cell(const VDSL_GLOBAL vdsl_grid_header *h,
+                                       const VDSL_GLOBAL int32_t *index,
+                                       const VDSL_GLOBAL vdsl_real *data,
+                                       vdsl_real cx, vdsl_real cy, vdsl_real cz,
+                                       int order, int boundary, vdsl_real *out)
+{
+    vdsl_real wx[2 * VDSL_MAX_INTERP_ORDER], wy[2 * VDSL_MAX_INTERP_ORDER],
+        wz[2 * VDSL_MAX_INTERP_ORDER];
+    vdsl_real ux, uy, uz, fx, fy, fz;
+    int64_t i, j, k;
+    int a, b, d, c, n2;
+    if (order <= 1) {
+        vdsl_grid_sample_linear_cell(h, index, data, cx, cy, cz, boundary, out);
+        return;
+    }
+    if (order > VDSL_MAX_INTERP_ORDER)
+        order = VDSL_MAX_INTERP_ORDER;
+    n2 = 2 * order;
+    ux = vdsl_grid_sane(cx - (vdsl_real)0.5);
+    uy = vdsl_grid_sane(cy - (vdsl_real)0.5);
+    uz = vdsl_grid_sane(cz - (vdsl_real)0.5);
+    fx = VDSL_FLOOR(ux); fy = VDSL_FLOOR(uy); fz = VDSL_FLOOR(uz);
+    vdsl_lagrange_weights(order, ux - fx, wx);
+    vdsl_lagrange_weights(order, uy - fy, wy);
+    vdsl_lagrange_weights(order, uz - fz, wz);
+    i = (int64_t)fx - order + 1; j = (int64_t)fy - order + 1; k = (int64_t)fz - order + 1;
+    for (c = 0; c < h->channels; c++)
+        out[c] = 0;
+    for (d = 0; d < n2; d++) {
+        for (b = 0; b < n2; b++) {
+            const vdsl_real wyz = wy[b] * wz[d];
+            for (a = 0; a < n2; a++) {
+                const int64_t o = vdsl_grid_offset_b(h, index, i + a, j + b, k + d, boundary);
+                const vdsl_real w = wx[a] * wyz;
+                for (c = 0; c < h->channels; c++)
+                    out[c] = VDSL_FMA(w, o < 0 ? h->background[c] : data[o + c], out[c]);
+            }
+        }
+    }
+}
+
+/* Order-N interpolation at world (x,y,z); writes `channels` values. */
+VDSL_INLINE void vdsl_grid_sample(const VDSL_GLOBAL vdsl_grid_header *h,
+                                  const VDSL_GLOBAL int32_t *index,
+                                  const VDSL_GLOBAL vdsl_real *data,
+                                  vdsl_real x, vdsl_real y, vdsl_real z,
+                                  int order, int boundary, vdsl_real *out)
+{
+    vdsl_real c[3];
+    vdsl_grid_world_to_cell(h, x, y, z, c);
+    vdsl_grid_sample_cell(h, index, data, c[0], c[1], c[2], order, boundary, out);
+}
+
+/* Gradient by central differences of order fd_order (eq. 4.28) of the order-`order`
+ * interpolant, at world (x,y,z). out[axis*channels + c] = d(channel c)/d(axis). */
+VDSL_INLINE void vdsl_grid_gradient(const VDSL_GLOBAL vdsl_grid_header *h,
+                                    const VDSL_GLOBAL int32_t *index,
+                                    const VDSL_GLOBAL vdsl_real *data,
+                                    vdsl_real x, vdsl_real y, vdsl_real z,
+                                    int fd_order, int order, int boundary, vdsl_real *out)
+{
+    vdsl_real c0[3], cp[3], cm[3], fp[VDSL_MAX_CHANNELS], fm[VDSL_MAX_CHANNELS],
+        acc[VDSL_MAX_CHANNELS];
+    int axis, n, c, base;
+    if (fd_order < 1)
+        fd_order = 1;
+    if (fd_order > VDSL_MAX_FD_ORDER)
+        fd_order = VDSL_MAX_FD_ORDER;
+    base = VDSL_FD_OFFSET(fd_order);
+    vdsl_grid_world_to_cell(h, x, y, z, c0);
+    for (axis = 0; axis < 3; axis++) {
+        for (c = 0; c < h->channels; c++)
+            acc[c] = 0;
+        for (n = 1; n <= fd_order; n++) {
+            const vdsl_real alpha = vdsl_fd_table[base + n - 1];
+            cp[0] = c0[0]; cp[1] = c0[1]; cp[2] = c0[2];
+            cm[0] = c0[0]; cm[1] = c0[1]; cm[2] = c0[2];
+            cp[axis] += (vdsl_real)n;
+            cm[axis] -= (vdsl_real)n;
+            vdsl_grid_sample_cell(h, index, data, cp[0], cp[1], cp[2], order, boundary, fp);
+            vdsl_grid_sample_cell(h, index, data, cm[0], cm[1], cm[2], order, boundary, fm);
+            for (c = 0; c < h->channels; c++)
+                acc[c] = VDSL_FMA(alpha, fp[c] - fm[c], acc[c]);
+        }
+        for (c = 0; c < h->channels; c++)
+            out[axis * h->channels + c] = acc[c] * h->inv_voxel_size[axis];
+    }
+}
+
+/* ---------------------------------------------------------------------------------------------
+ * Frustum grids (seed section 4.3): a rectangular grid of res[0] x res[1] x res[2] cells paired
+ * with a camera. Cell coordinates (eq. 4.5, i = x N_x etc.) replace the rectangular transform;
+ * sample (i,j,k) sits at cell coordinate (i + 1/2, j + 1/2, k + 1/2) as for rectangular grids.
+ * eye = x_C, n = n_C (view), u = u_C = v_C x n_C (horizontal), v = v_C (up), all unit;
+ * tan_half_fov = tan(f_C/2), aspect = a_C, depth is distance from the eye (eq. 4.4). */
+typedef struct vdsl_frustum {
+    vdsl_real eye[3], n[3], u[3], v[3];
+    vdsl_real tan_half_fov, inv_tan_half_fov, aspect, dnear;
+    vdsl_real dfar, inv_depth, pad0, pad1;
+    vdsl_real res[3], pad2;
+} vdsl_frustum;
+
+/* World -> cell coordinates (eqs. 3.31, 3.32, 4.3, 4.4, 4.5). Points must be in front of the
+ * camera (n . (x - eye) > 0). */
+VDSL_INLINE void vdsl_frustum_world_to_cell(const VDSL_GLOBAL vdsl_frustum *f,
+                                            vdsl_real x, vdsl_real y, vdsl_real z, vdsl_real *out)
+{
+    const vdsl_real dx = x - f->eye[0], dy = y - f->eye[1], dz = z - f->eye[2];
+    const vdsl_real s = VDSL_FMA(f->n[0], dx, VDSL_FMA(f->n[1], dy, f->n[2] * dz));
+    const vdsl_real inv_s = (vdsl_real)1 / s;
+    const vdsl_real qx = dx * inv_s - f->n[0], qy = dy * inv_s - f->n[1], qz = dz * inv_s - f->n[2];
+    const vdsl_real u = VDSL_FMA(qx, f->u[0], VDSL_FMA(qy, f->u[1], qz * f->u[2]));
+    const vdsl_real v = VDSL_FMA(qx, f->v[0], VDSL_FMA(qy, f->v[1], qz * f->v[2]));
+    const vdsl_real dist = VDSL_SQRT(VDSL_FMA(dx, dx, VDSL_FMA(dy, dy, dz * dz)));
+    const vdsl_real one_half = (vdsl_real)0.5;
+    out[0] = one_half * VDSL_FMA(u, f->inv_tan_half_fov, (vdsl_real)1) * f->res[0];
+    out[1] = one_half * VDSL_FMA(v * f->aspect, f->inv_tan_half_fov, (vdsl_real)1) * f->res[1];
+    out[2] = (dist - f->dnear) * f->inv_depth * f->res[2];
+}
+
+/* Cell coordinates -> world (eq. 4.6). */
+VDSL_INLINE void vdsl_frustum_cell_to_world(const VDSL_GLOBAL vdsl_frustum *f,
+                                            vdsl_real ci, vdsl_real cj, vdsl_real ck,
+                                            vdsl_real *out)
+{
+    const vdsl_real two = (vdsl_real)2, one = (vdsl_real)1;
+    const vdsl_real u = (two * (ci / f->res[0]) - one) * f->tan_half_fov;
+    const vdsl_real v = (two * (cj / f->res[1]) - one) * f->tan_half_fov / f->aspect;
+    const vdsl_real Z = VDSL_FMA(ck / f->res[2], f->dfar - f->dnear, f->dnear);
+    const vdsl_real px = VDSL_FMA(u, f->u[0], VDSL_FMA(v, f->v[0], f->n[0]));
+    const vdsl_real py = VDSL_FMA(u, f->u[1], VDSL_FMA(v, f->v[1], f->n[1]));
+    const vdsl_real pz = VDSL_FMA(u, f->u[2], VDSL_FMA(v, f->v[2], f->n[2]));
+    const vdsl_real s = Z / VDSL_SQRT(VDSL_FMA(px, px, VDSL_FMA(py, py, pz * pz)));
+    out[0] = VDSL_FMA(px, s, f->eye[0]);
+    out[1] = VDSL_FMA(py, s, f->eye[1]);
+    out[2] = VDSL_FMA(pz, s, f->eye[2]);
+}
+
+/* Order-N sample of a frustum grid at world (x,y,z). Points behind the camera read background
+ * (or the clamped edge). */
+VDSL_INLINE void vdsl_frustum_sample(const VDSL_GLOBAL vdsl_frustum *f,
+                                     const VDSL_GLOBAL vdsl_grid_header *h,
+                                     const VDSL_GLOBAL int32_t *index,
+                                     const VDSL_GLOBAL vdsl_real *data,
+                                     vdsl_real x, vdsl_real y, vdsl_real z,
+                                     int order, int boundary, vdsl_real *out)
+{
+    vdsl_real c[3];
+    const vdsl_real s = VDSL_FMA(f->n[0], x - f->eye[0],
+                                 VDSL_FMA(f->n[1], y - f->eye[1], f->n[2] * (z - f->eye[2])));
+    if (!(s > 0)) {
+        c[0] = c[1] = c[2] = (vdsl_real)-1e30;
+    } else {
+        vdsl_frustum_world_to_cell(f, x, y, z, c);
+    }
+    vdsl_grid_sample_cell(h, index, data, c[0], c[1], c[2], order, boundary, out);
+}
+
+#endif

@@ -1,0 +1,697 @@
+/* vdsl ray marcher (seed chapter 3).  One source for C99 and OpenCL C; see march.h for the
+ * interface with generated scene code and docs/marcher.md for the mathematics.
+ *
+ * Compiled after the scene prelude (vdsl_scene_density, ... and the VDSL_* switches).
+ */
+#include "march.h"
+
+#ifndef VDSL_OPENCL
+#include <tgmath.h> /* exp/expm1/floor/... follow the argument type, as in OpenCL C */
+#include <stddef.h>
+#endif
+
+#if defined(VDSL_OPENCL)
+  #if defined(cl_khr_fp64)
+    #pragma OPENCL EXTENSION cl_khr_fp64 : enable
+    typedef double vdsl_preal; /* precision of the phase-function evaluation */
+    #define VDSL_FF_TAYLOR 1e-4
+  #else
+    typedef float vdsl_preal;
+    #define VDSL_FF_TAYLOR 2e-2
+  #endif
+  typedef long vdsl_i64;
+#else
+  typedef double vdsl_preal;
+  #define VDSL_FF_TAYLOR 1e-4
+  typedef int64_t vdsl_i64;
+#endif
+
+typedef VDSL_REAL vdsl_real;
+#define VR(x) ((vdsl_real)(x))
+#define VDSL_PI_R VR(3.14159265358979323846)
+#define VDSL_DENSITY_MAX VR(1e30)
+
+typedef VDSL_GLOBAL const vdsl_render_params *vdsl_params_ptr;
+typedef VDSL_GLOBAL const float *vdsl_dsm_ptr;
+
+/* Private per-work-item statistics, flushed by the entry points. */
+typedef struct vdsl_acc {
+    int nan_count;
+    int nonfinite_count;
+    vdsl_i64 samples;
+    int have_first;
+    float fx, fy, fz;
+} vdsl_acc;
+
+VDSL_INLINE void vdsl_acc_init(vdsl_acc *a) {
+    a->nan_count = 0; a->nonfinite_count = 0; a->samples = 0; a->have_first = 0;
+    a->fx = a->fy = a->fz = 0.0f;
+}
+
+/* ---------------------------------------------------------------------------------------- */
+/* hashing for jitter: deterministic, keyed by pixel, frame and seed (no RNG state)          */
+/* ---------------------------------------------------------------------------------------- */
+VDSL_INLINE uint32_t vdsl_hash32(uint32_t x) {
+    x ^= x >> 16; x *= 0x7feb352du;
+    x ^= x >> 15; x *= 0x846ca68bu;
+    x ^= x >> 16;
+    return x;
+}
+VDSL_INLINE vdsl_real vdsl_u01(uint32_t h) { /* [0, 1) with 24 bits */
+    return VR((float)(h >> 8) * (1.0f / 16777216.0f));
+}
+
+/* ---------------------------------------------------------------------------------------- */
+/* ray - AABB (slab method).  Robust for axis-parallel rays and +-0 direction components      */
+/* (handled by an explicit branch, never 0*inf), rays starting inside (t0 < 0 is returned as  */
+/* is; callers clip), and grazing rays (closed boxes: touching a face/edge/corner is a hit,   */
+/* possibly of zero length).  Empty or NaN boxes never hit.                                   */
+/* ---------------------------------------------------------------------------------------- */
+VDSL_INLINE int vdsl_ray_box(VDSL_GLOBAL const float *lo, VDSL_GLOBAL const float *hi,
+                             const vdsl_real o[3], const vdsl_real d[3],
+                             vdsl_real *t0, vdsl_real *t1) {
+    vdsl_real a = -VR(INFINITY), b = VR(INFINITY);
+    for (int k = 0; k < 3; ++k) {
+        vdsl_real l = VR(lo[k]), h = VR(hi[k]);
+        if (!(l <= h)) return 0;
+        if (d[k] == VR(0)) {           /* true for +0 and -0 */
+            if (o[k] < l || o[k] > h) return 0;
+        } else {
+            /* division, not a reciprocal: (l - o) is finite or +-inf, d is non-zero, so no NaN */
+            vdsl_real ta = (l - o[k]) / d[k], tb = (h - o[k]) / d[k];
+            if (ta > tb) { vdsl_real s = ta; ta = tb; tb = s; }
+            if (ta > a) a = ta;
+            if (tb < b) b = tb;
+        }
+    }
+    if (!(a <= b)) return 0;
+    *t0 = a; *t1 = b;
+    return 1;
+}
+
+/* Per-ray intervals of the volume AABBs, clipped to [t_lo, t_hi]. */
+typedef struct vdsl_ray_iv {
+    vdsl_real o[3], d[3];
+    vdsl_real a[VDSL_MAX_VOLUMES], b[VDSL_MAX_VOLUMES];
+    int ok[VDSL_MAX_VOLUMES];
+} vdsl_ray_iv;
+
+VDSL_INLINE void vdsl_ray_intervals(vdsl_params_ptr p, int nv, const vdsl_real o[3],
+                                    const vdsl_real d[3], vdsl_real t_lo, vdsl_real t_hi,
+                                    vdsl_ray_iv *r) {
+    for (int k = 0; k < 3; ++k) { r->o[k] = o[k]; r->d[k] = d[k]; }
+    for (int v = 0; v < nv; ++v) {
+        vdsl_real a, b;
+        int ok = vdsl_ray_box(p->vol_lo[v], p->vol_hi[v], o, d, &a, &b);
+        if (ok) {
+            if (a < t_lo) a = t_lo;
+            if (b > t_hi) b = t_hi;
+            ok = a <= b;
+        }
+        r->ok[v] = ok; r->a[v] = ok ? a : VR(0); r->b[v] = ok ? b : VR(0);
+    }
+}
+
+/* First occupied interval [a, b] of volume v with b > t (strict). */
+VDSL_INLINE int vdsl_next_interval(VDSL_SCENE_DATA_T scene, const vdsl_ray_iv *r, int v,
+                                   vdsl_real t, vdsl_real *a, vdsl_real *b) {
+    if (!r->ok[v] || !(r->b[v] > t)) return 0;
+#if defined(VDSL_HAS_INTERVAL_HOOK) && VDSL_HAS_INTERVAL_HOOK
+    return vdsl_scene_next_interval(scene, v, r->o, r->d, r->a[v], r->b[v], t, a, b);
+#else
+    (void)scene;
+    *a = r->a[v]; *b = r->b[v];
+    return 1;
+#endif
+}
+
+/* The corrected FindClosestSegment (seed algorithm 2; see docs/marcher.md): the connected
+ * component [lo, hi] of (union of the volumes' intervals) intersected with [t, inf) that is
+ * closest to t, intervals that touch counted as connected.  Returns 0 when no interval ends
+ * after t.  The returned hi is > t, or the segment is a single point lo = hi > t, so a caller
+ * that continues from t = hi advances strictly through a finite set of endpoints: the loop of
+ * algorithm 1 terminates, and the segments are exactly the union of the intervals. */
+VDSL_INLINE int vdsl_find_segment(VDSL_SCENE_DATA_T scene, const vdsl_ray_iv *r, int nv,
+                                  vdsl_real t, vdsl_real *seg_lo, vdsl_real *seg_hi) {
+    vdsl_real lo = VR(INFINITY);
+    int found = 0;
+    for (int v = 0; v < nv; ++v) {
+        vdsl_real a, b;
+        if (vdsl_next_interval(scene, r, v, t, &a, &b)) {
+            if (a < t) a = t;
+            if (!found || a < lo) lo = a;
+            found = 1;
+        }
+    }
+    if (!found) return 0;
+    vdsl_real hi = lo;
+    int changed = 1;
+    while (changed) {           /* hi strictly increases through interval ends: terminates */
+        changed = 0;
+        for (int v = 0; v < nv; ++v) {
+            vdsl_real a, b;
+            if (vdsl_next_interval(scene, r, v, hi, &a, &b) && a <= hi) {
+                hi = b;
+                changed = 1;
+            }
+        }
+    }
+    *seg_lo = lo; *seg_hi = hi;
+    return 1;
+}
+
+/* ---------------------------------------------------------------------------------------- */
+/* density with masking by the volumes' ray intervals and NaN accounting                      */
+/* ---------------------------------------------------------------------------------------- */
+VDSL_INLINE vdsl_real vdsl_sanitize_density(vdsl_real r, vdsl_real x, vdsl_real y, vdsl_real z,
+                                            vdsl_acc *acc) {
+    if (isnan(r)) {
+        if (!acc->have_first) { acc->have_first = 1; acc->fx = (float)x; acc->fy = (float)y; acc->fz = (float)z; }
+        acc->nan_count += 1;
+        return VR(0);
+    }
+    if (!(r > VR(0))) return VR(0);
+    return r < VDSL_DENSITY_MAX ? r : VDSL_DENSITY_MAX;
+}
+
+/* Total density at ray parameter t; per-volume densities into rv (may be NULL).  Volume v
+   counts iff t_mask lies in its ray interval: t_mask is the midpoint of the sub-interval
+   being integrated, so end-point samples (linear mode) take the one-sided limit. */
+VDSL_INLINE vdsl_real vdsl_density_m(VDSL_SCENE_DATA_T scene, const vdsl_ray_iv *r, int nv,
+                                     vdsl_real t, vdsl_real t_mask, vdsl_real *rv, vdsl_acc *acc) {
+    vdsl_real x = r->o[0] + t * r->d[0], y = r->o[1] + t * r->d[1], z = r->o[2] + t * r->d[2];
+    vdsl_real sum = VR(0);
+    acc->samples += 1;
+    for (int v = 0; v < nv; ++v) {
+        vdsl_real rho = VR(0);
+        if (r->ok[v] && t_mask >= r->a[v] && t_mask <= r->b[v])
+            rho = vdsl_sanitize_density(vdsl_scene_density(scene, v, x, y, z), x, y, z, acc);
+        if (rv) rv[v] = rho;
+        sum += rho;
+    }
+    return sum;
+}
+
+/* The next volume-interval end point after t (INFINITY if none).  Sub-intervals of the march
+   end at these "events" as well as at lattice points, so each sub-interval lies wholly inside
+   or outside every volume: AABB boundaries inside a merged segment are integrated exactly. */
+VDSL_INLINE vdsl_real vdsl_next_event(const vdsl_ray_iv *r, int nv, vdsl_real t) {
+    vdsl_real e = VR(INFINITY);
+#if VDSL_NUM_VOLUMES > 1
+    for (int v = 0; v < nv; ++v) {
+        if (!r->ok[v]) continue;
+        if (r->a[v] > t && r->a[v] < e) e = r->a[v];
+        if (r->b[v] > t && r->b[v] < e) e = r->b[v];
+    }
+#else
+    (void)r; (void)nv; (void)t;
+#endif
+    return e;
+}
+
+/* ---------------------------------------------------------------------------------------- */
+/* phase functions, normalised over the sphere.  c = cos(theta) = n_P . n^L with n_P the ray  */
+/* direction (camera -> point) and n^L the unit vector point -> light: c = 1 when the light    */
+/* is straight behind the point as seen from the camera, i.e. light continuing forward to the  */
+/* camera: g > 0 (HG) is forward scattering.                                                   */
+/* ---------------------------------------------------------------------------------------- */
+VDSL_INLINE vdsl_real vdsl_phase_iso(void) {
+    return VR(1) / (VR(4) * VDSL_PI_R);
+}
+
+VDSL_INLINE vdsl_real vdsl_phase_hg(vdsl_params_ptr p, vdsl_real c) {   /* (3.8) */
+    vdsl_real g = VR(p->phase_g);
+    vdsl_real den = VR(1) + g * g - VR(2) * g * c;
+    return (VR(1) - g * g) / (VR(4) * VDSL_PI_R * den * sqrt(den));
+}
+
+/* Fournier-Forand (3.9-3.12), cancellation-free form:
+   with s2 = sin^2(theta/2) = (1 - cos)/2, k = delta_180, delta = k s2, the bracket of 3.9 is
+   B = (1 - k)(delta^nu - 1) + nu (1 - delta)(1 - 1/s2)  (using delta/s2 = k), and
+   P = B / (4 pi (1-delta)^2 delta^nu) + c2 (3 cos^2 - 1).
+   B has a double zero at delta = 1 (a removable 0/0 inside the sphere when k > 1): Taylor there.
+   theta -> 0: P ~ theta^(-2(1+nu)) is integrable but infinite; s2 is clamped at 1e-30.
+   theta = pi: s2 = 1 exactly, nothing special. */
+VDSL_INLINE vdsl_preal vdsl_phase_ff(vdsl_params_ptr p, vdsl_preal cc) {
+    vdsl_preal nu = (vdsl_preal)p->ff_nu, k = (vdsl_preal)p->ff_k;
+    vdsl_preal s2 = ((vdsl_preal)1 - cc) * (vdsl_preal)0.5;
+    if (!(s2 > (vdsl_preal)1e-30)) s2 = (vdsl_preal)1e-30;
+    if (s2 > (vdsl_preal)1) s2 = (vdsl_preal)1;
+    vdsl_preal delta = k * s2;
+    vdsl_preal e = delta - (vdsl_preal)1;
+    vdsl_preal ldel = log(delta);
+    vdsl_preal q; /* B / (1 - delta)^2 */
+    if (fabs(e) < (vdsl_preal)VDSL_FF_TAYLOR) {
+        q = (vdsl_preal)p->ff_b2 + (vdsl_preal)p->ff_b3 * e;
+    } else {
+        vdsl_preal B = ((vdsl_preal)1 - k) * expm1(nu * ldel)
+                     + nu * ((vdsl_preal)1 - delta) * ((vdsl_preal)1 - (vdsl_preal)1 / s2);
+        q = B / (e * e);
+    }
+    vdsl_preal A = q * exp(-nu * ldel) / ((vdsl_preal)4 * (vdsl_preal)3.14159265358979323846);
+    return A + (vdsl_preal)p->ff_c2 * ((vdsl_preal)3 * cc * cc - (vdsl_preal)1);
+}
+
+VDSL_INLINE vdsl_real vdsl_phase(vdsl_params_ptr p, vdsl_real c) {
+    if (c > VR(1)) c = VR(1);
+    if (c < VR(-1)) c = VR(-1);
+#if VDSL_PHASE == VDSL_PHASE_HG
+    return vdsl_phase_hg(p, c);
+#elif VDSL_PHASE == VDSL_PHASE_FF
+    return (vdsl_real)vdsl_phase_ff(p, (vdsl_preal)c);
+#else
+    (void)p;
+    return vdsl_phase_iso();
+#endif
+}
+
+/* ---------------------------------------------------------------------------------------- */
+/* secondary march: integral of density (no kappa) from x along unit n over [0, D]           */
+/* (eq. 3.5 without the exp, eq. 3.29); lattice t_k = k * shadow_step from x, midpoint       */
+/* samples, AABB skipping, stops once kappa * integral > tau_max (T^L < threshold).          */
+/* ---------------------------------------------------------------------------------------- */
+VDSL_INLINE vdsl_real vdsl_shadow_integral(vdsl_params_ptr p, VDSL_SCENE_DATA_T scene,
+                                           const vdsl_real x[3], const vdsl_real n[3],
+                                           vdsl_real D, vdsl_acc *acc) {
+    vdsl_ray_iv r;
+    vdsl_ray_intervals(p, VDSL_NUM_VOLUMES, x, n, VR(0), D, &r);
+    vdsl_real h = VR(p->shadow_step > 0.0f ? p->shadow_step : p->step);
+    vdsl_real kappa = VR(p->kappa);
+    vdsl_real lim = kappa > VR(0) ? VR(p->tau_max) / kappa : VR(INFINITY);
+    vdsl_real integral = VR(0);
+    vdsl_real t = VR(0), s0, s1;
+    while (vdsl_find_segment(scene, &r, VDSL_NUM_VOLUMES, t, &s0, &s1)) {
+        vdsl_i64 k = (vdsl_i64)floor(s0 / h);
+        vdsl_real a = s0;
+        vdsl_real ev = vdsl_next_event(&r, VDSL_NUM_VOLUMES, a);
+        while (a < s1) {
+            ++k;
+            vdsl_real b = (vdsl_real)k * h;
+            if (!(b > a)) continue;
+            if (b > ev) { b = ev; --k; }    /* stop at the event, keep the lattice point */
+            if (b > s1) b = s1;
+            vdsl_real tm = VR(0.5) * (a + b);
+            vdsl_real rho = vdsl_density_m(scene, &r, VDSL_NUM_VOLUMES, tm, tm, 0, acc);
+            integral += rho * (b - a);
+            a = b;
+            if (integral > lim) return integral;   /* T^L < threshold */
+            if (a >= ev) ev = vdsl_next_event(&r, VDSL_NUM_VOLUMES, a);
+        }
+        t = s1;
+    }
+    return integral;
+}
+
+/* ---------------------------------------------------------------------------------------- */
+/* deep shadow map: dense vertex grid of integrated density per light, trilinear lookup.     */
+/* vdsl_dsm_lookup is the one place to switch to the sparse grid runtime later.               */
+/* ---------------------------------------------------------------------------------------- */
+#ifndef VDSL_DSM_LOOKUP
+#define VDSL_DSM_LOOKUP vdsl_dsm_lookup
+#endif
+
+VDSL_INLINE vdsl_real vdsl_dsm_lookup(vdsl_params_ptr p, vdsl_dsm_ptr dsm, int l,
+                                      const vdsl_real x[3]) {
+    int i0[3];
+    vdsl_real f[3];
+    vdsl_real inv = VR(1) / VR(p->dsm_voxel[l]);
+    for (int k = 0; k < 3; ++k) {
+        int n = p->dsm_dims[l][k];
+        vdsl_real g = (x[k] - VR(p->dsm_lo[l][k])) * inv;
+        vdsl_real gmax = (vdsl_real)(n - 1);
+        if (!(g > VR(0))) g = VR(0);      /* also NaN */
+        if (g > gmax) g = gmax;
+        int i = (int)floor(g);
+        if (i > n - 2) i = n - 2;
+        if (i < 0) i = 0;
+        i0[k] = i; f[k] = g - (vdsl_real)i;
+    }
+    int nx = p->dsm_dims[l][0], ny = p->dsm_dims[l][1];
+    vdsl_dsm_ptr base = dsm + p->dsm_offset[l] + ((vdsl_i64)i0[2] * ny + i0[1]) * nx + i0[0];
+    vdsl_i64 sy = nx, sz = (vdsl_i64)nx * ny;
+    vdsl_real c00 = VR(base[0]) + f[0] * (VR(base[1]) - VR(base[0]));
+    vdsl_real c10 = VR(base[sy]) + f[0] * (VR(base[sy + 1]) - VR(base[sy]));
+    vdsl_real c01 = VR(base[sz]) + f[0] * (VR(base[sz + 1]) - VR(base[sz]));
+    vdsl_real c11 = VR(base[sz + sy]) + f[0] * (VR(base[sz + sy + 1]) - VR(base[sz + sy]));
+    vdsl_real c0 = c00 + f[1] * (c10 - c00), c1 = c01 + f[1] * (c11 - c01);
+    return c0 + f[2] * (c1 - c0);
+}
+
+/* Integrated density from DSM vertex idx of light l to the light. */
+VDSL_INLINE float vdsl_dsm_vertex(vdsl_params_ptr p, VDSL_SCENE_DATA_T scene, int l, vdsl_i64 idx,
+                                  vdsl_acc *acc) {
+    int nx = p->dsm_dims[l][0], ny = p->dsm_dims[l][1];
+    vdsl_i64 i = idx % nx, j = (idx / nx) % ny, k = idx / ((vdsl_i64)nx * ny);
+    vdsl_real h = VR(p->dsm_voxel[l]);
+    vdsl_real x[3], n[3];
+    x[0] = VR(p->dsm_lo[l][0]) + h * (vdsl_real)i;
+    x[1] = VR(p->dsm_lo[l][1]) + h * (vdsl_real)j;
+    x[2] = VR(p->dsm_lo[l][2]) + h * (vdsl_real)k;
+    vdsl_real D2 = VR(0);
+    for (int c = 0; c < 3; ++c) { n[c] = VR(p->light_pos[l][c]) - x[c]; D2 += n[c] * n[c]; }
+    vdsl_real D = sqrt(D2);
+    if (!(D > VR(0))) return 0.0f;
+    for (int c = 0; c < 3; ++c) n[c] /= D;
+    return (float)vdsl_shadow_integral(p, scene, x, n, D, acc);
+}
+
+/* ---------------------------------------------------------------------------------------- */
+/* camera (seed 3.4, with u_C = n_C x v_C so that +x is on the right; see docs/marcher.md)   */
+/* ---------------------------------------------------------------------------------------- */
+VDSL_INLINE void vdsl_camera_ray(vdsl_params_ptr p, vdsl_real px, vdsl_real py, vdsl_real d[3]) {
+    /* px, py: pixel coordinates of the sample, (0,0) the top-left corner of the image.
+       Normalised image coordinates: x right, y up (3.35). */
+    vdsl_real xn = px / VR(p->width);
+    vdsl_real yn = VR(1) - py / VR(p->height);
+    vdsl_real u = (VR(2) * xn - VR(1)) * VR(p->tan_u);
+    vdsl_real v = (VR(2) * yn - VR(1)) * VR(p->tan_v);
+    vdsl_real len2 = VR(0);
+    for (int k = 0; k < 3; ++k) {    /* q + n_C (3.36), normalised (3.37) */
+        d[k] = u * VR(p->cam_u[k]) + v * VR(p->cam_v[k]) + VR(p->cam_n[k]);
+        len2 += d[k] * d[k];
+    }
+    vdsl_real inv = VR(1) / sqrt(len2);
+    for (int k = 0; k < 3; ++k) d[k] *= inv;
+}
+
+/* ---------------------------------------------------------------------------------------- */
+/* colour of a sample: c^T = c^E + c^S c^I (3.3, 3.7)                                         */
+/* ---------------------------------------------------------------------------------------- */
+VDSL_INLINE vdsl_real vdsl_clean(vdsl_real c, vdsl_acc *acc) {
+    if (isfinite(c)) return c;
+    acc->nonfinite_count += 1;
+    return VR(0);
+}
+
+VDSL_INLINE void vdsl_sample_color(vdsl_params_ptr p, VDSL_SCENE_DATA_T scene, vdsl_dsm_ptr dsm,
+                                   const vdsl_ray_iv *r, vdsl_real t, const vdsl_real *rv,
+                                   vdsl_real rho, vdsl_real out[3], vdsl_acc *acc) {
+    vdsl_real x[3];
+    for (int k = 0; k < 3; ++k) { x[k] = r->o[k] + t * r->d[k]; out[k] = VR(0); }
+    /* mixing weights: density proportions; where the sample's density is 0 (possible in linear
+       and sampled modes) equal weights over the volumes whose interval holds t */
+    vdsl_real w[VDSL_NUM_VOLUMES];
+    if (rho > VR(0)) {
+        for (int v = 0; v < VDSL_NUM_VOLUMES; ++v) w[v] = rv[v] / rho;
+    } else {
+        int cnt = 0;
+        for (int v = 0; v < VDSL_NUM_VOLUMES; ++v) {
+            w[v] = (r->ok[v] && t >= r->a[v] && t <= r->b[v]) ? VR(1) : VR(0);
+            cnt += w[v] > VR(0);
+        }
+        for (int v = 0; v < VDSL_NUM_VOLUMES; ++v) w[v] = cnt ? w[v] / (vdsl_real)cnt : VR(0);
+    }
+#if VDSL_HAS_EMISSION
+    for (int v = 0; v < VDSL_NUM_VOLUMES; ++v) {
+        if (w[v] > VR(0)) {
+            vdsl_real e[3];
+            vdsl_scene_emission(scene, v, x[0], x[1], x[2], e);
+            for (int k = 0; k < 3; ++k) out[k] += w[v] * vdsl_clean(e[k], acc);
+        }
+    }
+#endif
+#if VDSL_HAS_SCATTER && VDSL_NUM_LIGHTS > 0
+    vdsl_real cs[3] = {VR(0), VR(0), VR(0)};
+    for (int v = 0; v < VDSL_NUM_VOLUMES; ++v) {
+        if (w[v] > VR(0)) {
+            vdsl_real c[3];
+            vdsl_scene_color(scene, v, x[0], x[1], x[2], c);
+            for (int k = 0; k < 3; ++k) cs[k] += w[v] * vdsl_clean(c[k], acc);
+        }
+    }
+    vdsl_real ci[3] = {VR(0), VR(0), VR(0)};
+    for (int l = 0; l < VDSL_NUM_LIGHTS; ++l) {
+        vdsl_real nl[3], D2 = VR(0);
+        for (int k = 0; k < 3; ++k) { nl[k] = VR(p->light_pos[l][k]) - x[k]; D2 += nl[k] * nl[k]; }
+        vdsl_real D = sqrt(D2);
+        vdsl_real cth = VR(1);
+        if (D > VR(0)) {
+            cth = VR(0);
+            for (int k = 0; k < 3; ++k) { nl[k] /= D; cth += nl[k] * r->d[k]; }
+        }
+        vdsl_real TL = VR(1);
+        int method = VDSL_LIGHT_SHADOW(l);
+        if (method == VDSL_SHADOW_DSM && dsm && p->dsm_dims[l][0] > 0) {
+            TL = exp(-VR(p->kappa) * VDSL_DSM_LOOKUP(p, dsm, l, x));
+        } else if (method != VDSL_SHADOW_NONE && D > VR(0)) {
+            TL = exp(-VR(p->kappa) * vdsl_shadow_integral(p, scene, x, nl, D, acc));
+        }
+        vdsl_real f = TL * vdsl_phase(p, cth);
+        for (int k = 0; k < 3; ++k) ci[k] += VR(p->light_color[l][k]) * f;
+    }
+    for (int k = 0; k < 3; ++k) out[k] += cs[k] * ci[k];
+#else
+    (void)p; (void)dsm;
+#endif
+}
+
+/* ---------------------------------------------------------------------------------------- */
+/* the primary march (3.22-3.24) of one pixel                                                 */
+/* ---------------------------------------------------------------------------------------- */
+VDSL_INLINE void vdsl_march_pixel(vdsl_params_ptr p, VDSL_SCENE_DATA_T scene, vdsl_dsm_ptr dsm,
+                                  int px, int py, float out[4], vdsl_acc *acc) {
+    vdsl_real o[3], d[3];
+    for (int k = 0; k < 3; ++k) o[k] = VR(p->eye[k]);
+    vdsl_camera_ray(p, (vdsl_real)px + VR(0.5), (vdsl_real)py + VR(0.5), d);
+    vdsl_ray_iv r;
+    vdsl_ray_intervals(p, VDSL_NUM_VOLUMES, o, d, VR(p->t_near), VR(p->t_far), &r);
+
+    vdsl_real step = VR(p->step), kappa = VR(p->kappa), thr = VR(p->threshold);
+    uint32_t key = vdsl_hash32(vdsl_hash32((uint32_t)py * (uint32_t)p->width + (uint32_t)px)
+                               ^ vdsl_hash32(p->frame * 0x9E3779B9u + p->seed));
+#if VDSL_JITTER
+    vdsl_real off = vdsl_u01(key);   /* lattice t_k = (k + off) step, one offset per pixel */
+#else
+    vdsl_real off = VR(0);
+    (void)key;
+#endif
+    vdsl_real T = VR(1);
+    vdsl_real L[3] = {VR(0), VR(0), VR(0)};
+    vdsl_real rv[VDSL_NUM_VOLUMES];
+    vdsl_real t = VR(p->t_near), s0, s1;
+    int done = !(T > thr);
+    while (!done && vdsl_find_segment(scene, &r, VDSL_NUM_VOLUMES, t, &s0, &s1)) {
+        vdsl_i64 k = (vdsl_i64)floor(s0 / step - off);
+        vdsl_real a = s0;
+        vdsl_real ev = vdsl_next_event(&r, VDSL_NUM_VOLUMES, a);
+#if VDSL_TRANSMITTANCE == 1
+        vdsl_real rho_a = VR(0);
+        int fresh = 1;          /* rho_a must be (re)evaluated: segment start or after an event */
+#endif
+        while (a < s1) {
+            ++k;
+            vdsl_real b = ((vdsl_real)k + off) * step;
+            if (!(b > a)) continue;      /* float rounding near a lattice point */
+            if (b > ev) { b = ev; --k; }  /* stop at a volume boundary, keep the lattice point */
+            if (b > s1) b = s1;
+            vdsl_real ds = b - a, tm = VR(0.5) * (a + b);
+#if VDSL_TRANSMITTANCE == 0
+            vdsl_real rho = vdsl_density_m(scene, &r, VDSL_NUM_VOLUMES, tm, tm, rv, acc);    /* 3.25 */
+            vdsl_real rho_mean = rho;
+#elif VDSL_TRANSMITTANCE == 1
+            if (fresh) rho_a = vdsl_density_m(scene, &r, VDSL_NUM_VOLUMES, a, tm, 0, acc);
+            vdsl_real rho_b = vdsl_density_m(scene, &r, VDSL_NUM_VOLUMES, b, tm, 0, acc);
+            vdsl_real rho_mean = VR(0.5) * (rho_a + rho_b);                                    /* 3.26 */
+            rho_a = rho_b;
+            fresh = b >= ev;
+            vdsl_real rho = VR(0);
+            if (rho_mean > VR(0)) rho = vdsl_density_m(scene, &r, VDSL_NUM_VOLUMES, tm, tm, rv, acc);
+#else
+            vdsl_real rho_mean = VR(0);                                                       /* 3.27-3.28 */
+            for (int i = 0; i < VDSL_TRANSMITTANCE_SAMPLES; ++i) {
+  #if VDSL_JITTER
+                vdsl_real u = vdsl_u01(vdsl_hash32(key ^ vdsl_hash32((uint32_t)k * 0x85ebca6bu + (uint32_t)i)));
+  #else
+                vdsl_real u = VR(0.5);
+  #endif
+                vdsl_real ts = a + ((vdsl_real)i + u) * ds / VR(VDSL_TRANSMITTANCE_SAMPLES);
+                rho_mean += vdsl_density_m(scene, &r, VDSL_NUM_VOLUMES, ts, tm, 0, acc);
+            }
+            rho_mean /= VR(VDSL_TRANSMITTANCE_SAMPLES);
+            vdsl_real rho = VR(0);
+            if (rho_mean > VR(0)) rho = vdsl_density_m(scene, &r, VDSL_NUM_VOLUMES, tm, tm, rv, acc);
+#endif
+            if (rho_mean > VR(0)) {
+                vdsl_real tau = kappa * rho_mean * ds;
+                vdsl_real one_minus_dT = -expm1(-tau);   /* 1 - Delta T, exact for thin steps */
+#if VDSL_HAS_EMISSION || (VDSL_HAS_SCATTER && VDSL_NUM_LIGHTS > 0)
+                vdsl_real c[3];
+                vdsl_sample_color(p, scene, dsm, &r, tm, rv, rho, c, acc);
+                vdsl_real wgt = T * one_minus_dT;
+                for (int q = 0; q < 3; ++q) L[q] += c[q] * wgt;                               /* 3.23 */
+#else
+                (void)rho;
+#endif
+                T *= exp(-tau);                                                                /* 3.24 */
+                if (!(T >= thr)) { done = 1; break; }   /* early termination */
+            }
+            a = b;
+            if (a >= ev) ev = vdsl_next_event(&r, VDSL_NUM_VOLUMES, a);
+        }
+        t = s1;
+    }
+    for (int q = 0; q < 3; ++q) out[q] = (float)vdsl_clean(L[q], acc);
+    vdsl_real alpha = VR(1) - T;
+    out[3] = (float)vdsl_clean(alpha, acc);
+}
+
+/* ---------------------------------------------------------------------------------------- */
+/* host entry points (C)                                                                      */
+/* ---------------------------------------------------------------------------------------- */
+#ifndef VDSL_OPENCL
+
+int32_t vdsl_params_size(void) { return (int32_t)sizeof(vdsl_render_params); }
+int32_t vdsl_stats_size(void) { return (int32_t)sizeof(vdsl_render_stats); }
+
+void vdsl_prepare_params(vdsl_render_params *p) {
+    p->magic = VDSL_PARAMS_MAGIC;
+    p->size = (uint32_t)sizeof(vdsl_render_params);
+    double n[3], up[3], u[3], v[3], len = 0.0;
+    for (int k = 0; k < 3; ++k) { n[k] = p->dir[k]; up[k] = p->up[k]; len += n[k] * n[k]; }
+    len = sqrt(len);
+    if (!(len > 0.0)) { n[0] = 0.0; n[1] = 0.0; n[2] = -1.0; len = 1.0; }
+    for (int k = 0; k < 3; ++k) n[k] /= len;
+    /* v_C: up with its component along n_C removed (Gram-Schmidt) */
+    double dn = up[0] * n[0] + up[1] * n[1] + up[2] * n[2];
+    double vl = 0.0;
+    for (int k = 0; k < 3; ++k) { v[k] = up[k] - dn * n[k]; vl += v[k] * v[k]; }
+    vl = sqrt(vl);
+    if (!(vl > 1e-12)) { /* up parallel to dir: pick any perpendicular */
+        double a[3] = {0.0, 1.0, 0.0};
+        if (fabs(n[1]) > 0.9) { a[0] = 0.0; a[1] = 0.0; a[2] = 1.0; }
+        dn = a[0] * n[0] + a[1] * n[1] + a[2] * n[2];
+        vl = 0.0;
+        for (int k = 0; k < 3; ++k) { v[k] = a[k] - dn * n[k]; vl += v[k] * v[k]; }
+        vl = sqrt(vl);
+    }
+    for (int k = 0; k < 3; ++k) v[k] /= vl;
+    /* u_C = n_C x v_C (the seed writes v_C x n_C, which puts +x on the left) */
+    u[0] = n[1] * v[2] - n[2] * v[1];
+    u[1] = n[2] * v[0] - n[0] * v[2];
+    u[2] = n[0] * v[1] - n[1] * v[0];
+    for (int k = 0; k < 3; ++k) {
+        p->cam_n[k] = (float)n[k]; p->cam_u[k] = (float)u[k]; p->cam_v[k] = (float)v[k];
+    }
+    p->cam_n[3] = p->cam_u[3] = p->cam_v[3] = 0.0f;
+    double aspect = p->aspect > 0.0f ? p->aspect
+                  : (p->height > 0 ? (double)p->width / (double)p->height : 1.0);
+    double tu = tan(0.5 * (double)p->fov);
+    p->tan_u = (float)tu;
+    p->tan_v = (float)(tu / aspect);
+    double thr = p->threshold;
+    p->tau_max = thr > 0.0 ? (float)(-log(thr)) : INFINITY;
+    /* Fournier-Forand constants */
+    double mu = p->phase_mu, nidx = p->phase_n;
+    double nu = 0.5 * (3.0 - mu);
+    double kk = (nidx != 1.0) ? 4.0 / (3.0 * (nidx - 1.0) * (nidx - 1.0)) : 1.0;
+    double c2;
+    if (fabs(kk - 1.0) < 1e-7) c2 = -nu / (16.0 * 3.14159265358979323846);
+    else c2 = (1.0 - pow(kk, nu)) / (16.0 * 3.14159265358979323846 * (kk - 1.0) * pow(kk, nu));
+    p->ff_nu = (float)nu;
+    p->ff_k = (float)kk;
+    p->ff_c2 = (float)c2;
+    /* Taylor of B/(1-delta)^2 at delta = 1: B''(1)/2 + B'''(1)/6 (delta - 1) */
+    p->ff_b2 = (float)(0.5 * (nu * (nu - 1.0) * (1.0 - kk) - 2.0 * kk * nu));
+    p->ff_b3 = (float)((nu * (nu - 1.0) * (nu - 2.0) * (1.0 - kk) + 6.0 * kk * nu) / 6.0);
+}
+
+int32_t vdsl_check_params(const vdsl_render_params *p) {
+    if (p->magic != VDSL_PARAMS_MAGIC || p->size != (uint32_t)sizeof(vdsl_render_params)) return -1;
+    if (p->num_volumes != VDSL_NUM_VOLUMES || p->num_lights != VDSL_NUM_LIGHTS) return -2;
+    if (!(p->step > 0.0f)) return -3;
+    if (p->width <= 0 || p->height <= 0) return -4;
+    return 0;
+}
+
+static void vdsl_flush(const vdsl_acc *a, vdsl_render_stats *st) {
+    if (!st) return;
+    st->nan_count += a->nan_count;
+    st->nonfinite_count += a->nonfinite_count;
+    st->samples += a->samples;
+    if (a->have_first && st->first_nan[3] == 0.0f) {
+        st->first_nan[0] = a->fx; st->first_nan[1] = a->fy; st->first_nan[2] = a->fz;
+        st->first_nan[3] = 1.0f;
+    }
+}
+
+void vdsl_render_rows_ex(const vdsl_render_params *p, const void *scene, const float *dsm,
+                         int32_t y0, int32_t y1, float *rgba, vdsl_render_stats *stats) {
+    if (vdsl_check_params(p) != 0) return;
+    if (y0 < 0) y0 = 0;
+    if (y1 > p->height) y1 = p->height;
+    VDSL_SCENE_DATA_T sc = (VDSL_SCENE_DATA_T)scene;
+    for (int32_t y = y0; y < y1; ++y) {
+        vdsl_acc acc;
+        vdsl_acc_init(&acc);
+        for (int32_t x = 0; x < p->width; ++x) {
+            float *o = rgba + ((size_t)y * (size_t)p->width + (size_t)x) * 4;
+            vdsl_march_pixel(p, sc, dsm, x, y, o, &acc);
+        }
+        vdsl_flush(&acc, stats);
+    }
+}
+
+void vdsl_render_rows(const vdsl_render_params *p, int32_t y0, int32_t y1, float *rgba) {
+    vdsl_render_rows_ex(p, NULL, NULL, y0, y1, rgba, NULL);
+}
+
+void vdsl_dsm_build(const vdsl_render_params *p, const void *scene, int32_t light,
+                    int64_t i0, int64_t i1, float *dsm, vdsl_render_stats *stats) {
+    if (vdsl_check_params(p) != 0 || light < 0 || light >= p->num_lights) return;
+    VDSL_SCENE_DATA_T sc = (VDSL_SCENE_DATA_T)scene;
+    vdsl_acc acc;
+    vdsl_acc_init(&acc);
+    for (int64_t i = i0; i < i1; ++i)
+        dsm[p->dsm_offset[light] + i] = vdsl_dsm_vertex(p, sc, light, i, &acc);
+    vdsl_flush(&acc, stats);
+}
+
+int32_t vdsl_test_ray_box(const float lo[3], const float hi[3], const float o[3],
+                          const float d[3], float t[2]) {
+    vdsl_real oo[3], dd[3], a, b;
+    for (int k = 0; k < 3; ++k) { oo[k] = o[k]; dd[k] = d[k]; }
+    if (!vdsl_ray_box(lo, hi, oo, dd, &a, &b)) return 0;
+    t[0] = (float)a; t[1] = (float)b;
+    return 1;
+}
+
+/* Segments of the ray over the p->num_volumes boxes (runtime count), clipped to [t_lo, t_hi];
+   out[2i], out[2i+1].  Returns the number of segments (all of them, even beyond max). */
+int32_t vdsl_test_segments(const vdsl_render_params *p, const float o[3], const float d[3],
+                           float t_lo, float t_hi, float *out, int32_t max_segments) {
+    vdsl_real oo[3], dd[3], s0, s1, t = (vdsl_real)t_lo;
+    for (int k = 0; k < 3; ++k) { oo[k] = o[k]; dd[k] = d[k]; }
+    int nv = p->num_volumes;
+    if (nv > VDSL_MAX_VOLUMES) nv = VDSL_MAX_VOLUMES;
+    vdsl_ray_iv r;
+    vdsl_ray_intervals(p, nv, oo, dd, (vdsl_real)t_lo, (vdsl_real)t_hi, &r);
+    int32_t n = 0;
+    while (vdsl_find_segment((VDSL_SCENE_DATA_T)0, &r, nv, t, &s0, &s1)) {
+        if (n < max_segments) { out[2 * n] = (float)s0; out[2 * n + 1] = (float)s1; }
+        ++n;
+        t = s1;
+        if (n > 100000) return -1; /* never reached: termination is proven; guards the test */
+    }
+    return n;
+}
+
+/* Phase function selected at RUN time by p->phase (the marcher uses the compile-time
+   VDSL_PHASE), evaluated at double cos(theta) for the FF (the marcher passes VDSL_REAL). */
+void vdsl_test_phase(const vdsl_render_params *p, const double *cos_theta, double *out, int32_t n) {
+    for (int32_t i = 0; i < n; ++i) {
+        double c = cos_theta[i];
+        if (c > 1.0) c = 1.0;
+        if (c < -1.0) c = -1.0;
+        if (p->phase == VDSL_PHASE_HG) out[i] = (double)vdsl_phase_hg(p, (vdsl_real)c);
+        else if (p->phase == VDSL_PHASE_FF) out[i] = (double)vdsl_phase_ff(p, c);
+        else out[i] = (double)vdsl_phase_iso();
+    }
+}
+
+void vdsl_test_camera_ray(const vdsl_render_params *p, float px, float py, float out_dir[3]) {
+    vdsl_real d[3];
+    vdsl_camera_ray(p, (vdsl_real)px, (vdsl_real)py, d);
+    for (int k = 0; k < 3; ++k) out_dir[k] = (float)d[k];
+}
+
+#endif /* !VDSL_OPENCL */
