@@ -54,3 +54,10 @@ def test_vdslc_render_writes_exr_and_preview(tmp_path):
     img = read_exr(exr)
     assert img.rgba.shape == (32, 32, 4) and img.rgba[16, 16, 3] > 0.5
     assert png.stat().st_size > 0
+
+
+def test_llvm_render_matches_c_render():
+    prog = vdsl.load(SPHERE)
+    a = vdsl.render(prog, backend="c", width=33, height=33).rgba
+    b = vdsl.render(prog, backend="llvm", width=33, height=33).rgba
+    assert np.allclose(a, b, atol=1e-5)

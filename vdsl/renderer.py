@@ -83,8 +83,10 @@ def compile_scene(prog, backend: str = "c", precision: str = "float32", threads:
     if hit is not None:
         return hit
     if backend == "c":
+        from .backends.c import bind_grids
         text, eff = prelude(prog, "c", precision)
         scene = M.compile_scene(text, "c", threads=threads or os.cpu_count() or 2)
+        bind_grids(scene.lib)
     elif backend == "opencl":
         text, eff = prelude(prog, "opencl", precision)
         scene = M.compile_scene(text, "opencl")

@@ -92,7 +92,7 @@ def prelude(program, target: str = "c", precision: str = "float32") -> tuple[str
             emi_comps = emi.comps if emi is not None else None
             entries.append((f"vdsl_vol{i}_emission", emi_comps))
     ssas = {fn: linearise(list(comps)) for fn, comps in entries if comps is not None}
-    parts.append(helpers_for(list(ssas.values())))
+    parts.append(helpers_for(list(ssas.values()), d))
     for fn, comps in entries:
         if comps is None:  # a volume without emission in a scene where another has some
             parts.append(f"VDSL_INLINE void {fn}_eval(vdsl_real x, vdsl_real y, vdsl_real z, vdsl_real *out) "

@@ -25,6 +25,10 @@ KINKS = {
     "pow": lambda a, b: a,      # a > 0 required for real powers
     "tan": lambda a: np.abs(np.cos(a)),
     "div": lambda a, b: np.abs(b),
+    # piecewise polynomial in each voxel: kinks on every voxel face; never generated here,
+    # tested against finite differences in tests/ir/test_gridded.py
+    "gridsample": lambda x, y, z: np.zeros_like(x),
+    "gridgrad": lambda x, y, z: np.zeros_like(x),
 }
 SMOOTH = {"add", "sub", "mul", "neg", "exp", "sin", "cos", "assume"}
 

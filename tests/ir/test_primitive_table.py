@@ -26,7 +26,10 @@ def test_every_op_is_classified_for_the_gradient_tests(op):
     assert (op in SMOOTH) != (op in KINKS), op
 
 
-@pytest.mark.parametrize("op", OPS)
+GRIDDED = {"gridsample", "gridgrad"}  # need a stamped grid: tests/ir/test_gridded.py
+
+
+@pytest.mark.parametrize("op", sorted(set(OPS) - GRIDDED))
 def test_interval_rule_contains_samples(op):
     """The interval slot bounds the numpy slot on random boxes (soundness)."""
     p = PRIMITIVES[op]

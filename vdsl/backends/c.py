@@ -12,11 +12,23 @@ from .cbuild import load_library
 _CT = {"float32": ctypes.c_float, "float64": ctypes.c_double}
 
 
+def bind_grids(lib) -> None:
+    """Point a generated library's gridded fields at the grid runtime and the stamped grids."""
+    if not hasattr(lib, "vdsl_bind_grids"):
+        return
+    from ..ir import gridref
+    sample, grad = gridref.entry_addresses()
+    n = len(gridref._grids)
+    table = (ctypes.c_void_p * max(n, 1))(*[gridref.grid_address(i) for i in range(n)])
+    lib.vdsl_bind_grids(ctypes.c_void_p(sample), ctypes.c_void_p(grad), table, n)
+
+
 class CExecutable(Executable):
     def __init__(self, fields: list[FieldIR], precision: str = "float32"):
         self.precision = precision
         self.source = emit_source(fields, "c", precision)
         self.lib = load_library({"fields.c": self.source}, name="vdsl-fields")
+        bind_grids(self.lib)
         ptr = ctypes.POINTER(_CT[precision])
         self.ncomp = {}
         self.fns = {}

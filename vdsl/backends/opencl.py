@@ -9,7 +9,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..codegen.emit import FieldIR, emit_source, entry_names
-from ..errors import InternalError
+from ..codegen.cstyle import UnsupportedInDialect
+from ..errors import InternalError, VolError
 from ..runtime.opencl_device import get_context, get_queue
 from .base import DTYPE, Executable
 from .cbuild import cache_dir
@@ -33,7 +34,10 @@ class OpenCLExecutable(Executable):
     def __init__(self, fields: list[FieldIR], precision: str = "float32"):
         import pyopencl as cl
         self.precision = precision
-        self.source = emit_source(fields, "opencl", precision)
+        try:
+            self.source = emit_source(fields, "opencl", precision)
+        except UnsupportedInDialect as exc:
+            raise VolError(f"the opencl backend cannot compile this field: {exc}") from None
         self.ctx = get_context()
         self.queue = get_queue()
         self.program = build_program(self.source)

@@ -191,9 +191,21 @@ def render_body(ssa: SSA, dialect: Dialect, precision: str, out: str = "out", in
     return "\n".join(lines)
 
 
-def helpers_for(ssas: list[SSA]) -> str:
+class UnsupportedInDialect(Exception):
+    """An operation the dialect cannot express (e.g. gridded fields in OpenCL C)."""
+
+
+def helpers_for(ssas: list[SSA], dialect: Dialect | None = None) -> str:
+    name = dialect.name if dialect else "c"
     ops = {ins.op for s in ssas for ins in s.instrs}
-    return "".join(C_HELPERS[o] for o in sorted(ops) if o in C_HELPERS)
+    texts = []
+    for o in sorted(ops):
+        if o in C_HELPERS:
+            if name not in C_HELPERS[o]:
+                raise UnsupportedInDialect(f"'{o}' has no {name} spelling yet (use the c or llvm backend)")
+            if C_HELPERS[o][name] not in texts:
+                texts.append(C_HELPERS[o][name])
+    return "".join(texts)
 
 
 def render_point(fn: str, ssa: SSA, dialect: Dialect, precision: str, comment: str = "") -> str:

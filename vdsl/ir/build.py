@@ -34,6 +34,25 @@ def max_(a, b): return make("max", (_n(a), _n(b)))
 def gt(a, b): return make("gt", (_n(a), _n(b)))
 def ge(a, b): return make("ge", (_n(a), _n(b)))
 def select(c, a, b): return make("select", (_n(c), _n(a), _n(b)))
+def gridsample(x, y, z, attr: tuple): return make("gridsample", (_n(x), _n(y), _n(z)), attr)
+
+
+def gridgrad(args, attr: tuple, axis: int):
+    return make("gridgrad", tuple(args), tuple(attr[:7]) + (int(axis),))
+
+
+def grid_hessian_row(node, g):
+    """Adjoint contributions of a gridgrad node: central differences of it over one voxel."""
+    h = node.attr[6]
+    out = []
+    for j in range(3):
+        plus = [add(a, h) if i == j else a for i, a in enumerate(node.args)]
+        minus = [sub(a, h) if i == j else a for i, a in enumerate(node.args)]
+        d = div(sub(make("gridgrad", tuple(plus), node.attr), make("gridgrad", tuple(minus), node.attr)), 2 * h)
+        out.append(mul(g, d))
+    return tuple(out)
+
+
 def assume(a, lo: float, hi: float): return make("assume", (_n(a),), (float(lo), float(hi)))
 def hashgrad(ix, iy, iz, seed: int, comp: int):
     return make("hashgrad", (_n(ix), _n(iy), _n(iz)), (int(seed), int(comp)))

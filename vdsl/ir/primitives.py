@@ -23,6 +23,7 @@ from typing import Callable
 import numpy as np
 
 from . import build as B
+from . import gridref as G
 from . import hashgrad as H
 
 Interval = tuple[np.ndarray, np.ndarray]
@@ -234,6 +235,23 @@ PRIMITIVES: dict[str, Primitive] = {p.name: p for p in [
        lambda n, g: (g,),
        lambda a, attr=None: (np.clip(a[0], attr[0], attr[1]), np.clip(a[1], attr[0], attr[1])),
        "({0})", lambda cg, a, t: a[0]),
+    # gridded fields (eq. 4.7): attr = (grid id, interp order, boundary, fd_order, lo, hi, voxel)
+    # where [lo, hi] is the range of the stored values and background; the derivative is the
+    # finite-difference gradient of order fd_order (eqs. 4.21-4.28)
+    _p("gridsample", 3, "vector -> scalar (a stamped grid, interpolated)",
+       lambda x, y, z, attr=None: G.sample(attr[0], x, y, z, attr[1], attr[2]),
+       lambda n, g: tuple(B.mul(g, B.gridgrad(n.args, n.attr, axis)) for axis in range(3)),
+       lambda a, b, c, attr=None: (np.full_like(a[0], attr[4]), np.full_like(a[0], attr[5])),
+       "vdsl_gridsample({0}, {1}, {2}, {a0}, {a1}, {a2})",
+       lambda cg, a, t: G.llvm_call(cg, a, t[0], "sample", (t[1], t[2]))),
+    # component `axis` of that gradient: attr = gridsample's attr + (axis,); its own derivative
+    # is a central difference of it over one voxel (Hessians of gridded fields)
+    _p("gridgrad", 3, "vector -> scalar (finite-difference gradient component of a grid)",
+       lambda x, y, z, attr=None: G.gradient(attr[0], x, y, z, attr[7], attr[1], attr[2], attr[3]),
+       lambda n, g: B.grid_hessian_row(n, g),
+       lambda a, b, c, attr=None: (np.full_like(a[0], -np.inf), np.full_like(a[0], np.inf)),
+       "vdsl_gridgrad({0}, {1}, {2}, {a0}, {a7}, {a1}, {a2}, {a3})",
+       lambda cg, a, t: G.llvm_call(cg, a, t[0], "gradient", (t[7], t[1], t[2], t[3]))),
     _p("hashgrad", 3, "scalar, scalar, scalar -> scalar (lattice gradient component)",
        lambda ix, iy, iz, attr=None: H.hashgrad_numpy(ix, iy, iz, attr[0], attr[1]),
        lambda n, g: (None, None, None),
@@ -242,8 +260,10 @@ PRIMITIVES: dict[str, Primitive] = {p.name: p for p in [
        lambda cg, a, t: H.llvm_build(cg.b, a[0], a[1], a[2], t[0], t[1])),
 ]}
 
-# Which C-side helpers an operation needs in the generated prelude.
-C_HELPERS = {"hashgrad": H.C_SOURCE}
+# Which C-side helpers an operation needs in the generated prelude, per dialect; an operation
+# with helpers for some dialects only is not available in the others (the renderer says so).
+C_HELPERS = {"hashgrad": {"c": H.C_SOURCE, "opencl": H.C_SOURCE},
+             "gridsample": {"c": G.C_HELPER}, "gridgrad": {"c": G.C_HELPER}}
 
 
 def primitive(op: str) -> Primitive:

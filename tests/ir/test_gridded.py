@@ -1,0 +1,78 @@
+"""Gridded fields from the language: stamp(...) lowered onto the grid runtime (seed 4.5-4.8)."""
+import numpy as np
+import pytest
+
+import vdsl
+from vdsl.ir.evaluate import interval
+from vdsl.ir.node import topo_order
+
+BOX = "bounds = aabb((-1, -1, -1), (1, 1, 1))"
+RNG = np.random.default_rng(4)
+INSIDE = RNG.uniform(-0.6, 0.6, size=(300, 3))     # well inside: no boundary taps
+
+
+def prog(expr, **kw):
+    opts = ", ".join(f"{k} = {v}" for k, v in kw.items())
+    return vdsl.loads(f"scalar p = {expr}\nscalar g = stamp(p, grid = sparse(voxel = 0.05, block = 8), "
+                      f"{BOX}{', ' + opts if opts else ''})\nvector dg = grad(g)\nmatrix hg = grad(grad(g))")
+
+
+@pytest.mark.parametrize("interp,degree", [(1, 1), (2, 3), (3, 5)])
+def test_interpolation_of_order_n_is_exact_on_degree_2n_minus_1(interp, degree):
+    expr = "0.3 * x.x + 0.2 * x.y - 0.1 * x.z" if degree == 1 else \
+        f"x.x^{degree} + 0.5 * x.y^{degree - 1} * x.z - x.z^2"
+    pr = prog(expr, interp=interp)
+    g, p = pr.field("g", backend="numpy"), pr.field("p", backend="numpy")
+    assert np.allclose(g(INSIDE), p(INSIDE), atol=2e-5)   # float32 payload
+
+
+@pytest.mark.parametrize("order", [1, 2, 4])
+def test_fd_gradient_of_order_n_is_exact_on_degree_2n(order):
+    deg = 2 * order
+    pr = prog(f"x.x^{deg} + x.y * x.z", interp=min(order + 1, 4), fd_order=order)
+    dg = pr.field("dg", backend="numpy")(INSIDE)
+    x, y, z = INSIDE.T
+    want = np.stack([deg * x ** (deg - 1), z, y], axis=1)
+    assert np.allclose(dg, want, atol=5e-3)
+
+
+def test_backends_read_the_same_grid_bit_for_bit():
+    pr = prog("sin(3 * x.x) * cos(2 * x.y) + x.z")
+    pts = RNG.uniform(-1.2, 1.2, size=(500, 3)).astype(np.float32).astype(np.float64)
+    ref = pr.field("g", backend="numpy")
+    for backend in ("c", "llvm"):
+        f = pr.field("g", backend=backend)
+        assert np.array_equal(f(pts).astype(np.float32), ref(pts).astype(np.float32))
+        assert np.array_equal(f.grad(pts).astype(np.float32), ref.grad(pts).astype(np.float32))
+
+
+def test_hessian_of_a_gridded_quadratic():
+    pr = prog("x.x * x.y + 0.5 * x.z^2", interp=2, fd_order=2)
+    h = pr.field("hg", backend="numpy")(INSIDE)
+    want = np.array([[0, 1, 0], [1, 0, 0], [0, 0, 1.0]])
+    assert np.allclose(h, want, atol=2e-2)
+
+
+def test_interval_of_a_gridded_field_contains_its_values():
+    pr = prog("sin(3 * x.x) * x.y")
+    g = pr.field("g", backend="numpy")
+    (root,) = g.ir.value
+    (lo, hi), = interval([root], [[-2, -2, -2]], [[2, 2, 2]])
+    v = g(RNG.uniform(-2, 2, size=(2000, 3)))
+    assert lo[0] <= v.min() and v.max() <= hi[0]
+
+
+def test_outside_its_bounds_a_gridded_field_is_the_background():
+    g = prog("1 + 0 * x.x").field("g", backend="c")
+    assert np.all(g(np.array([[3.0, 0, 0], [0, -5.0, 0]])) == 0)
+
+
+def test_stamp_without_finite_bounds_asks_for_them():
+    with pytest.raises(vdsl.VolError, match="bounds = aabb"):
+        vdsl.loads("scalar g = stamp(x.x)").field("g", backend="numpy")
+
+
+def test_opencl_refuses_gridded_fields_clearly():
+    with pytest.raises(vdsl.VolError, match="opencl backend cannot"):
+        prog("x.x").field("g", backend="opencl")
+    assert any(n.op == "gridsample" for n in topo_order(list(prog("x.x").ir("g").value)))

@@ -1,0 +1,120 @@
+"""Gridded fields in the IR: which grid a `gridsample`/`gridgrad` node reads.
+
+A node's attribute names its grid by a small integer; this registry keeps the Grid objects
+(vdsl/runtime/grid.py, float32 payload) alive for the life of the process and hands backends
+what they need: the Grid for NumPy, the C entry points and grid pointers for C and LLVM, which
+call the grid runtime's `vdsl_grid_sample_many` / `vdsl_grid_gradient_many` through function
+pointers bound at load time (so generated code includes no runtime header).
+"""
+from __future__ import annotations
+
+import ctypes
+
+import numpy as np
+
+_grids: dict[int, object] = {}
+BOUNDARY = {"background": 0, "clamp": 1}
+
+
+def register(grid) -> int:
+    gid = len(_grids)
+    _grids[gid] = grid
+    return gid
+
+
+def grid(gid: int):
+    return _grids[gid]
+
+
+def sample(gid, x, y, z, interp: int, boundary: int):
+    g = _grids[gid]
+    pts = np.stack([x, y, z], axis=1)
+    out = g.sample(pts, interp=interp, boundary="clamp" if boundary else "background")
+    return np.asarray(out, dtype=np.float64).reshape(len(pts))
+
+
+def gradient(gid, x, y, z, axis: int, interp: int, boundary: int, fd_order: int):
+    g = _grids[gid]
+    pts = np.stack([x, y, z], axis=1)
+    out = g.gradient(pts, fd_order=fd_order, interp=interp,
+                     boundary="clamp" if boundary else "background")
+    return np.asarray(out, dtype=np.float64).reshape(len(pts), 3)[:, axis]
+
+
+def entry_addresses() -> tuple[int, int]:
+    """Addresses of vdsl_grid_sample_many and vdsl_grid_gradient_many (float32 runtime)."""
+    from ..runtime.grid import library
+    lib = library(False)
+    return (ctypes.cast(lib.vdsl_grid_sample_many, ctypes.c_void_p).value,
+            ctypes.cast(lib.vdsl_grid_gradient_many, ctypes.c_void_p).value)
+
+
+def grid_address(gid: int) -> int:
+    return _grids[gid].address
+
+
+C_HELPER = r"""
+/* Gridded fields: the host binds the grid runtime's entry points and its grids
+ * (vdsl_bind_grids; docs/embedding.md). The payload is float32. */
+typedef int (*vdsl_grid_sample_fn)(const void *g, const void *frustum, int64_t n, const float *xyz,
+                                   int order, int boundary, float *out);
+typedef int (*vdsl_grid_gradient_fn)(const void *g, int64_t n, const float *xyz, int fd_order,
+                                     int order, int boundary, float *out);
+static vdsl_grid_sample_fn vdsl_grid_sampler;
+static vdsl_grid_gradient_fn vdsl_grid_differ;
+static const void *vdsl_grid_table[64];
+void vdsl_bind_grids(void *sample, void *gradient, const void **grids, int n) {
+  vdsl_grid_sampler = (vdsl_grid_sample_fn)sample;
+  vdsl_grid_differ = (vdsl_grid_gradient_fn)gradient;
+  for (int i = 0; i < n && i < 64; ++i) vdsl_grid_table[i] = grids[i];
+}
+VDSL_INLINE vdsl_real vdsl_gridsample(vdsl_real x, vdsl_real y, vdsl_real z, int gid,
+                                      int order, int boundary) {
+  float p[3] = {(float)x, (float)y, (float)z}, out[1];
+  vdsl_grid_sampler(vdsl_grid_table[gid], 0, 1, p, order, boundary, out);
+  return (vdsl_real)out[0];
+}
+VDSL_INLINE vdsl_real vdsl_gridgrad(vdsl_real x, vdsl_real y, vdsl_real z, int gid, int axis,
+                                    int order, int boundary, int fd_order) {
+  float p[3] = {(float)x, (float)y, (float)z}, out[3];
+  vdsl_grid_differ(vdsl_grid_table[gid], 1, p, fd_order, order, boundary, out);
+  return (vdsl_real)out[axis];
+}
+"""
+
+
+def llvm_call(cg, args, gid: int, which: str, extra: tuple):
+    """Call the grid runtime from LLVM IR through constant function and grid addresses."""
+    from llvmlite import ir
+    b = cg.b
+    f32 = ir.FloatType()
+    i32, i64 = ir.IntType(32), ir.IntType(64)
+    fptr = f32.as_pointer()
+    vptr = ir.IntType(8).as_pointer()
+    func = b.function
+    with b.goto_entry_block():
+        p = b.alloca(ir.ArrayType(f32, 3))
+        out = b.alloca(ir.ArrayType(f32, 12))
+    pp = b.bitcast(p, fptr)
+    op = b.bitcast(out, fptr)
+    for c in range(3):
+        v = args[c] if cg.real == f32 else b.fptrunc(args[c], f32)
+        b.store(v, b.gep(pp, [ir.Constant(i32, c)]))
+    sample_addr, grad_addr = entry_addresses()
+    gptr = b.inttoptr(ir.Constant(i64, grid_address(gid)), vptr)
+    if which == "sample":
+        order, boundary = extra
+        fnty = ir.FunctionType(ir.IntType(32), [vptr, vptr, i64, fptr, i32, i32, fptr])
+        fn = b.inttoptr(ir.Constant(i64, sample_addr), fnty.as_pointer())
+        b.call(fn, [gptr, ir.Constant(vptr, None), ir.Constant(i64, 1), pp,
+                    ir.Constant(i32, order), ir.Constant(i32, boundary), op])
+        idx = 0
+    else:
+        axis, order, boundary, fd_order = extra
+        fnty = ir.FunctionType(ir.IntType(32), [vptr, i64, fptr, i32, i32, i32, fptr])
+        fn = b.inttoptr(ir.Constant(i64, grad_addr), fnty.as_pointer())
+        b.call(fn, [gptr, ir.Constant(i64, 1), pp, ir.Constant(i32, fd_order),
+                    ir.Constant(i32, order), ir.Constant(i32, boundary), op])
+        idx = axis
+    v = b.load(b.gep(op, [ir.Constant(i32, idx)]))
+    return v if cg.real == f32 else b.fpext(v, cg.real)

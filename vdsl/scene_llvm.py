@@ -1,0 +1,59 @@
+"""Rendering with the LLVM backend: fields JIT-compiled by LLVM, marched by the C marcher.
+
+The C marcher is compiled with a prelude whose scene functions call the LLVM-compiled batch
+entries through function pointers (the scene-data array holds their addresses), so the same
+effect switches apply; only the field code comes from LLVM instead of the C compiler.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .backends.llvm_jit import LLVMLibrary
+from .codegen.emit import FieldIR
+from .runtime import march as M
+from .scene_codegen import lower_volumes, switches
+from .scene_effects import derive
+
+_CALL = ("  VDSL_REAL p[3] = {{x, y, z}};\n"
+         "  ((vdsl_llvm_fn)(uintptr_t)scene[3 * v + {slot}])(p, {out}, 1);\n")
+
+
+def prelude(eff, precision: str) -> str:
+    lines = ["/* Scene prelude for the LLVM backend: fields are called through pointers */",
+             "#define VDSL_SCENE_DATA_T const uint64_t *"]
+    lines += switches(eff, precision)
+    lines += ['#include "march.h"',
+              "typedef void (*vdsl_llvm_fn)(const VDSL_REAL *xyz, VDSL_REAL *out, int64_t n);",
+              "VDSL_INLINE VDSL_REAL vdsl_scene_density(VDSL_SCENE_DATA_T scene, int v, VDSL_REAL x,"
+              " VDSL_REAL y, VDSL_REAL z) {",
+              "  VDSL_REAL r[1];", _CALL.format(slot=0, out="r") + "  return r[0];", "}"]
+    for slot, name, on in ((1, "color", eff.scatter), (2, "emission", eff.emission)):
+        if on:
+            lines += [f"VDSL_INLINE void vdsl_scene_{name}(VDSL_SCENE_DATA_T scene, int v, VDSL_REAL x,"
+                      " VDSL_REAL y, VDSL_REAL z, VDSL_REAL out[3]) {",
+                      _CALL.format(slot=slot, out="out"), "}"]
+    return "\n".join(lines) + "\n"
+
+
+def compile_llvm_scene(prog, precision: str, threads: int):
+    vols = lower_volumes(prog)
+    eff = derive(prog, vols)
+    fields = []
+    for i, (dens, col, emi) in enumerate(vols):
+        fields.append(FieldIR(f"vol{i}_density", "scalar", dens.comps, None))
+        fields.append(FieldIR(f"vol{i}_color", "color", col.comps, None))
+        if emi is not None:
+            fields.append(FieldIR(f"vol{i}_emission", "color", emi.comps, None))
+    from .ir import build as B
+    fields.append(FieldIR("zero", "color", (B.ZERO,) * 3, None))  # emission of volumes without any
+    lib = LLVMLibrary(fields, precision)
+    table = np.zeros(3 * len(vols), dtype=np.uint64)
+    for i, (_, _, emi) in enumerate(vols):
+        table[3 * i] = lib.engine.get_function_address(f"vdsl_vol{i}_density_batch")
+        table[3 * i + 1] = lib.engine.get_function_address(f"vdsl_vol{i}_color_batch")
+        table[3 * i + 2] = (lib.engine.get_function_address(f"vdsl_vol{i}_emission_batch")
+                            if emi is not None else lib.engine.get_function_address("vdsl_zero_batch"))
+    scene = M.compile_scene(prelude(eff, precision), "c", threads=threads)
+    scene._llvm = lib            # keeps the machine code alive as long as the scene
+    scene.scene_data = table
+    return scene, eff
