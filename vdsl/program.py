@@ -106,11 +106,18 @@ class Program:
         if precision not in PRECISIONS:
             raise ValueError(f"unknown precision {precision!r}; choose float32 or float64")
         fir = self.ir(name)
-        key = (self.key, name, backend, precision)
-        exe = _compiled.get(key)
-        if exe is None:
-            exe = _compiled[key] = compile_fields([fir], backend, precision)
-        return Field(fir, exe)
+
+        def compiled(which: str):
+            """The value and the gradient entries compile separately, on first use."""
+            key = (self.key, name, backend, precision, which)
+            exe = _compiled.get(key)
+            if exe is None:
+                part = (FieldIR(name, fir.kind, fir.value, None) if which == "value" else
+                        FieldIR(f"{name}_grad", "vector" if len(fir.grad) == 3 else "matrix", fir.grad, None))
+                exe = _compiled[key] = compile_fields([part], backend, precision)
+            return exe
+
+        return Field(fir, compiled, precision)
 
     def emit(self, target: str = "c", field: str | None = None, precision: str = "float32") -> str:
         from .codegen.emit import emit_header, emit_source
@@ -144,11 +151,11 @@ class _Prelowered:
 class Field:
     """A compiled field: f(points) and f.grad(points) over (N, 3) arrays."""
 
-    def __init__(self, fir: FieldIR, exe):
+    def __init__(self, fir: FieldIR, compiled, precision: str):
         self.ir = fir
         self.name, self.kind = fir.name, fir.kind
-        self._exe = exe
-        self.precision = exe.precision
+        self._compiled = compiled
+        self.precision = precision
 
     @staticmethod
     def _shape(out: np.ndarray, k: int) -> np.ndarray:
@@ -159,13 +166,13 @@ class Field:
         return out
 
     def __call__(self, points) -> np.ndarray:
-        return self._shape(self._exe.run(f"vdsl_{self.name}", points), NCOMP[self.kind])
+        return self._shape(self._compiled("value").run(f"vdsl_{self.name}", points), NCOMP[self.kind])
 
     def grad(self, points) -> np.ndarray:
         if self.ir.grad is None:
             raise VolKindError(f"grad of a {self.kind} field is not defined: seed §1.2 never needs "
                                f"gradients of colour or matrix fields", None, "<api>")
-        return self._shape(self._exe.run(f"vdsl_{self.name}_grad", points), len(self.ir.grad))
+        return self._shape(self._compiled("grad").run(f"vdsl_{self.name}_grad", points), len(self.ir.grad))
 
 
 def loads(text: str, name: str = "<string>", **params) -> Program:

@@ -140,3 +140,87 @@ def render_cli(args) -> int:
     if args.stats:
         print(timings.report(), file=sys.stderr)
     return 0
+
+
+# ------------------------------------------------------------------------------------------
+# parts of a frame (for tiles: vdsl/distributed.py)
+# ------------------------------------------------------------------------------------------
+def render_region(prog, y0: int, y1: int, x0: int = 0, x1: int | None = None,
+                  backend: str = "c", width: int | None = None, height: int | None = None,
+                  precision: str | None = None, threads: int | None = None):
+    """Render the rectangle rows [y0, y1) x columns [x0, x1) of the frame `render(prog, ...)`
+    would give, as an Image of shape (y1 - y0, x1 - x0, 4).
+
+    The pixels are bit for bit those of the whole-frame render: the same parameters (image
+    size, camera, jitter key = pixel index in the whole image, frame and seed) reach the
+    marcher, and the DSMs are rebuilt in full (each vertex is computed independently). The C
+    marcher renders whole rows (vdsl_render_rows_ex), so a rectangle renders its rows and
+    keeps its columns; the OpenCL scene renders the whole frame and crops."""
+    precision = precision or prog.checked.render.precision or "float32"
+    camera, vols, lights, settings = scene_objects(prog, width, height)
+    W, H = settings.width, settings.height
+    x1 = W if x1 is None else int(x1)
+    y0, y1, x0 = int(y0), int(y1), int(x0)
+    if not (0 <= y0 < y1 <= H and 0 <= x0 < x1 <= W):
+        raise ValueError(f"region rows [{y0}, {y1}) x columns [{x0}, {x1}) is not inside the "
+                         f"{W}x{H} image")
+    scene, eff = compile_scene(prog, backend, precision, threads)
+    data = getattr(scene, "scene_data", None)
+    if not isinstance(scene, M.CScene):
+        img = scene.render(camera, vols, lights, settings, scene_data=data, report=False)
+        rgba = img.rgba[y0:y1, x0:x1]
+        stats = img.stats
+    else:
+        rgba, stats = _c_rows(scene, camera, vols, lights, settings, data, y0, y1, threads)
+        rgba = rgba[:, x0:x1]
+    from .image import Image
+    out = Image(np.ascontiguousarray(rgba),
+                {"vdsl.source": prog.filename, "vdsl.backend": backend,
+                 "vdsl.precision": precision, "vdsl.region": f"{y0}:{y1},{x0}:{x1}"})
+    out.stats = stats
+    return out
+
+
+def _c_rows(scene, camera, vols, lights, settings, data, y0, y1, threads):
+    """Rows [y0, y1) of the C marcher's image: (y1 - y0, W, 4) float32, and RenderStats."""
+    import ctypes
+    scene._check(vols, lights)
+    params, ndsm = M.make_params(camera, vols, lights, settings)
+    stats = M.RenderStats()
+    keep, ptr = scene._data_ptr(data)
+    t0 = time.perf_counter()
+    dsm_ptr = None
+    if ndsm:
+        dsm, sts = scene.build_dsm(params, ndsm, data)
+        for st in sts:
+            stats.merge(st)
+        dsm_ptr = dsm.ctypes.data
+    t1 = time.perf_counter()
+    W = params.width
+    rows = np.zeros((y1 - y0, W, 4), dtype=np.float32)
+    # vdsl_render_rows_ex writes pixel (x, y) at rgba + (y*W + x)*4: hand it the address
+    # that puts row y0 at the start of `rows` (only rows [y0, y1) are touched).
+    base = rows.ctypes.data - y0 * W * 4 * 4
+    pp = ctypes.byref(params)
+    n = y1 - y0
+    nthreads = max(1, int(threads or scene.threads))
+    bounds = np.linspace(y0, y1, min(n, 8 * nthreads) + 1).astype(np.int64)
+    ranges = [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
+    cst = [M._CStats() for _ in ranges]
+
+    def one(i):
+        a, b = ranges[i]
+        scene.lib.vdsl_render_rows_ex(pp, ptr, dsm_ptr, a, b, ctypes.c_void_p(base),
+                                      ctypes.byref(cst[i]))
+    if nthreads == 1 or len(ranges) <= 1:
+        for i in range(len(ranges)):
+            one(i)
+    else:
+        from concurrent.futures import ThreadPoolExecutor
+        with ThreadPoolExecutor(nthreads) as ex:
+            list(ex.map(one, range(len(ranges))))
+    for st in cst:
+        stats.merge(st)
+    stats.dsm_seconds, stats.render_seconds = t1 - t0, time.perf_counter() - t1
+    del keep
+    return rows, stats

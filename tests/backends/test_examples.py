@@ -29,7 +29,7 @@ def test_example_field_agrees(path, name, backend):
     gridded = any(n.op == "gridsample" for n in topo_order(list(ref.ir.value)))
     if gridded and backend == "opencl":   # a stated limitation, with a clear error
         with pytest.raises(vdsl.VolError, match="opencl backend cannot"):
-            prog.field(name, backend=backend, precision="float64")
+            prog.field(name, backend=backend, precision="float64")(PTS)
         return
     got = prog.field(name, backend=backend, precision="float64")
     n = len(PTS)

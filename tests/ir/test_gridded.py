@@ -74,5 +74,5 @@ def test_stamp_without_finite_bounds_asks_for_them():
 
 def test_opencl_refuses_gridded_fields_clearly():
     with pytest.raises(vdsl.VolError, match="opencl backend cannot"):
-        prog("x.x").field("g", backend="opencl")
+        prog("x.x").field("g", backend="opencl")(INSIDE)
     assert any(n.op == "gridsample" for n in topo_order(list(prog("x.x").ir("g").value)))

@@ -6,7 +6,7 @@ import ctypes
 import numpy as np
 
 from ..codegen.emit import FieldIR, emit_source, entry_names
-from .base import DTYPE, Executable
+from .base import DTYPE, Executable, split_run
 from .cbuild import load_library
 
 _CT = {"float32": ctypes.c_float, "float64": ctypes.c_double}
@@ -47,8 +47,12 @@ class CExecutable(Executable):
     def run(self, fn: str, points) -> np.ndarray:
         pts = self._points(points)
         out = np.empty((len(pts), self.ncomp[fn]), dtype=DTYPE[self.precision])
-        ptr = ctypes.POINTER(_CT[self.precision])
-        self.fns[fn](len(pts), pts.ctypes.data_as(ptr), out.ctypes.data_as(ptr))
+        k = self.ncomp[fn]
+        size = ctypes.sizeof(_CT[self.precision])
+        base_in, base_out = pts.ctypes.data, out.ctypes.data
+        f = self.fns[fn]
+        split_run(lambda a, b: f(b - a, ctypes.cast(base_in + 3 * a * size, f.argtypes[1]),
+                                 ctypes.cast(base_out + k * a * size, f.argtypes[2])), len(pts))
         return out
 
 

@@ -14,7 +14,7 @@ import numpy as np
 
 from ..codegen.emit import FieldIR, entry_names
 from ..codegen.llvm import emit_module
-from .base import DTYPE, Executable
+from .base import DTYPE, Executable, split_run
 
 _init_lock = threading.Lock()
 _initialised = False
@@ -64,8 +64,12 @@ class LLVMLibrary(Executable):
 
     def run(self, fn: str, points) -> np.ndarray:
         pts = self._points(points)
-        out = np.empty((len(pts), self.ncomp[fn]), dtype=DTYPE[self.precision])
-        self.fns[fn](pts.ctypes.data_as(self._ptr), out.ctypes.data_as(self._ptr), len(pts))
+        k = self.ncomp[fn]
+        out = np.empty((len(pts), k), dtype=DTYPE[self.precision])
+        size = np.dtype(DTYPE[self.precision]).itemsize
+        base_in, base_out, f = pts.ctypes.data, out.ctypes.data, self.fns[fn]
+        split_run(lambda a, b: f(ctypes.cast(base_in + 3 * a * size, self._ptr),
+                                 ctypes.cast(base_out + k * a * size, self._ptr), b - a), len(pts))
         return out
 
 

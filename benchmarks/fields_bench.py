@@ -1,0 +1,319 @@
+"""Field evaluation benchmark (not a test): Prospero per backend, interval tiles, the pyro field.
+
+    .venv/bin/python benchmarks/fields_bench.py [--quick] [--out-dir out/bench] [--docs docs/performance.md]
+
+`main(quick=False, out_dir=...)` is what `vdslc bench fields` calls: it writes
+<out_dir>/fields_bench.csv and <out_dir>/fields_bench.md, prints the markdown and returns
+(rows, markdown). With docs=PATH it also replaces the "## Fields" section of that file.
+
+1. Prospero (/work/shared/data/prospero/prospero.vm) at 1024 x 1024, z = 0: per backend (llvm,
+   c, opencl on PoCL's CPU device) compile time, then the median of >= 5 evaluations of the
+   (N*N, 3) float32 points (one call of the backend's batch entry), inside count, and whether the
+   mask equals the tile renderer's. NumPy (the reference evaluator, float64) is timed on a subset
+   of the points and scaled linearly. Every ratio is against the NumPy figure of the same run.
+   The arithmetic limit is ops x pixels / (cores x float32 SIMD lanes x clock), ops the SSA
+   instruction count: the time a machine issuing one vector operation per core per cycle needs.
+2. The tile renderer (vdsl/backends/tiles.py) at 1024^2: median of >= 20 renders (1 and 2
+   threads) and its speed-up over each brute-force backend.
+3. examples/pyro.vol field 'pyro' and its gradient: points per second per backend on 1e6 random
+   points in [-1.5, 1.5]^3.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import platform
+import re
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from benchmarks.prospero_bench import PROSPERO, tile_timings  # noqa: E402
+
+BACKENDS = ("llvm", "c", "opencl")
+NOTE = ("This is a shared 2-vCPU VM: other jobs ran beside these measurements, so wall times "
+        "(above all the 2-thread ones) can move by up to 2x between runs; compare rows of one "
+        "run. The 1-thread CPU time of the tile renderer is the steadiest figure.")
+
+
+# ---- the machine ---------------------------------------------------------------------------------
+
+def machine() -> dict:
+    info = {"model": platform.processor() or "unknown", "cores": os.cpu_count() or 1,
+            "mhz": None, "flags": set(), "mem_gib": None}
+    try:
+        out = subprocess.run(["lscpu"], capture_output=True, text=True).stdout
+        m = re.search(r"Model name:\s*(.+)", out)
+        if m:
+            info["model"] = m.group(1).strip()
+        m = re.search(r"^CPU\(s\):\s*(\d+)", out, re.M)
+        if m:
+            info["cores"] = int(m.group(1))
+        m = re.search(r"CPU max MHz:\s*([\d.]+)", out) or re.search(r"CPU MHz:\s*([\d.]+)", out)
+        if m:
+            info["mhz"] = float(m.group(1))
+        m = re.search(r"Flags:\s*(.+)", out)
+        if m:
+            info["flags"] = set(m.group(1).split())
+    except OSError:
+        pass
+    try:
+        txt = Path("/proc/cpuinfo").read_text()
+        if info["mhz"] is None:
+            m = re.search(r"cpu MHz\s*:\s*([\d.]+)", txt)
+            info["mhz"] = float(m.group(1)) if m else None
+        if not info["flags"]:
+            m = re.search(r"flags\s*:\s*(.+)", txt)
+            info["flags"] = set(m.group(1).split()) if m else set()
+        if info["mhz"] is None:  # "@ 2.60GHz" in the model name
+            m = re.search(r"@\s*([\d.]+)GHz", info["model"])
+            info["mhz"] = float(m.group(1)) * 1e3 if m else None
+    except OSError:
+        pass
+    info["lanes"] = 16 if "avx512f" in info["flags"] else 8 if "avx2" in info["flags"] else \
+        4 if "sse2" in info["flags"] else 1
+    info["mem_gib"] = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2 ** 30
+    try:
+        info["cc"] = subprocess.run(["cc", "--version"], capture_output=True, text=True).stdout.splitlines()[0]
+    except (OSError, IndexError):
+        info["cc"] = "cc: unknown"
+    return info
+
+
+def _median_time(fn, repeats: int) -> tuple[float, object]:
+    times, res = [], None
+    for _ in range(repeats):
+        t = time.perf_counter()
+        res = fn()
+        times.append(time.perf_counter() - t)
+    return statistics.median(times), res
+
+
+# ---- Prospero ----------------------------------------------------------------------------------
+
+def bench_prospero(quick: bool, rows: list, notes: list) -> dict:
+    from vdsl.backends import tiles
+    import vdsl
+    n = 256 if quick else 1024
+    prog = vdsl.import_vm(PROSPERO)
+    root = prog.ir("prospero").value[0]
+    from vdsl.codegen.ssa import linearise
+    ops = len(linearise([root]).instrs)
+    pts = tiles.pixel_points(n)
+    res = {"n": n, "ops": ops, "backends": {}}
+    # the tile renderer first: its mask is compared with every backend's
+    tt = tile_timings(prog, n, repeats=5 if quick else 20, threads=(1, 2))
+    res["tiles"] = tt
+    mask = tt["mask"]
+    # NumPy reference on a subset, scaled
+    sub = pts[np.linspace(0, len(pts) - 1, 4096 if quick else 16384).astype(int)]
+    f_np = prog.field("prospero", backend="numpy")
+    t_np, _ = _median_time(lambda: f_np(sub), 3)
+    res["numpy_s"] = t_np * len(pts) / len(sub)
+    res["numpy_subset"] = len(sub)
+    rows.append(["prospero", "numpy", "frame_s", res["numpy_s"], "s", f"{len(sub)} points, scaled to {n}^2"])
+    for be in (() if quick else BACKENDS):
+        t0 = time.perf_counter()
+        try:
+            f = prog.field("prospero", backend=be)
+        except Exception as exc:  # report, keep going
+            notes.append(f"{be}: failed to compile Prospero: {type(exc).__name__}: {str(exc)[:200]}")
+            continue
+        compile_s = time.perf_counter() - t0
+        f(pts[:1024])  # warm-up (OpenCL queues, page faults)
+        t, v = _median_time(lambda: f(pts), 5)
+        inside = v.reshape(n, n) > 0
+        same = bool(np.array_equal(inside, mask.astype(bool)))
+        res["backends"][be] = {"compile_s": compile_s, "frame_s": t, "inside": int(inside.sum()),
+                               "same_mask": same, "mismatch": int((inside != mask.astype(bool)).sum())}
+        rows += [["prospero", be, "compile_s", compile_s, "s", ""],
+                 ["prospero", be, "frame_s", t, "s", "median of 5"],
+                 ["prospero", be, "inside", int(inside.sum()), "pixels", ""],
+                 ["prospero", be, "mask_equals_tiles", same, "", ""]]
+    for th, (med, mn) in tt["wall"].items():
+        rows.append(["prospero", f"tiles {th} thread(s)", "frame_s", med, "s", f"median of {5 if quick else 20}"])
+    rows.append(["prospero", "tiles 1 thread", "cpu_s", tt["cpu1"][0], "s", "thread CPU time, median"])
+    rows.append(["prospero", "tiles", "inside", int(mask.sum()), "pixels", ""])
+    return res
+
+
+# ---- pyro ----------------------------------------------------------------------------------
+
+def bench_pyro(quick: bool, rows: list, notes: list) -> dict:
+    import vdsl
+    prog = vdsl.load(ROOT / "examples" / "pyro.vol")
+    npts = 100_000 if quick else 1_000_000
+    pts = np.random.default_rng(1).uniform(-1.5, 1.5, (npts, 3)).astype(np.float32)
+    out = {"npts": npts, "rows": []}
+    for be in BACKENDS + ("numpy",):
+        t0 = time.perf_counter()
+        try:
+            f = prog.field("pyro", backend=be)
+        except Exception as exc:
+            notes.append(f"{be}: failed to compile pyro: {type(exc).__name__}: {str(exc)[:200]}")
+            continue
+        compile_s = time.perf_counter() - t0
+        use = pts if be != "numpy" else pts[: npts // 20]
+        f(use[:1024]); f.grad(use[:1024])
+        tv, _ = _median_time(lambda: f(use), 5 if be != "numpy" else 3)
+        tg, _ = _median_time(lambda: f.grad(use), 5 if be != "numpy" else 3)
+        r = {"backend": be, "compile_s": compile_s, "value_pps": len(use) / tv, "grad_pps": len(use) / tg,
+             "points": len(use)}
+        out["rows"].append(r)
+        rows += [["pyro", be, "compile_s", compile_s, "s", "value + gradient entries"],
+                 ["pyro", be, "value_points_per_s", r["value_pps"], "1/s", f"{len(use)} points"],
+                 ["pyro", be, "grad_points_per_s", r["grad_pps"], "1/s", f"{len(use)} points"]]
+    return out
+
+
+# ---- report ---------------------------------------------------------------------------------
+
+def to_markdown(mach: dict, pro: dict, pyro: dict, notes: list) -> str:
+    n, ops = pro["n"], pro["ops"]
+    ghz = (mach["mhz"] or 0) / 1e3
+    lanes, cores = mach["lanes"], mach["cores"]
+    limit = ops * n * n / (cores * lanes * ghz * 1e9) if ghz else float("nan")
+    flags = ", ".join(f for f in ("avx512f", "avx2", "fma", "sse4_2") if f in mach["flags"])
+    L = ["## Fields", "",
+         "Generated by `benchmarks/fields_bench.py` (`vdslc bench fields`); not a test.", "",
+         f"Machine: {mach['model']}, {cores} CPUs at {ghz:.2f} GHz (lscpu), {mach['mem_gib']:.0f} GiB "
+         f"RAM; float32 SIMD lanes {lanes} (flags: {flags}); {mach['cc']}.", "", NOTE, "",
+         f"### Prospero, {n}×{n}", "",
+         f"The image of /work/shared/data/prospero/prospero.vm over x, y in [-1, 1], z = 0; "
+         f"{ops} SSA instructions after vdsl's simplifier. Frame = one batch call over the "
+         f"{n * n:,} float32 points (compile time not included); medians of 5.", "",
+         f"Arithmetic limit = ops × pixels ÷ (cores × SIMD lanes × clock) = {ops} × {n * n:,} ÷ "
+         f"({cores} × {lanes} × {ghz:.2f}e9) = **{limit * 1e3:.1f} ms** "
+         f"(one float32 vector operation per core per cycle, every SSA instruction counted as one "
+         f"operation; the brute-force LLVM and C entries are single-threaded loops, so against "
+         f"them the bound is really {cores}× lower than what they can reach).", "",
+         "| evaluator | compile s | frame ms | × NumPy | ÷ arithmetic limit | inside pixels | mask = tiles |",
+         "|---|---:|---:|---:|---:|---:|---|"]
+    np_s = pro["numpy_s"]
+    L.append(f"| numpy (float64 reference; {pro['numpy_subset']:,} points, scaled) | – | "
+             f"{np_s * 1e3:.0f} | 1 | {np_s / limit:.0f} | – | – |")
+    for be, r in pro["backends"].items():
+        L.append(f"| {be} | {r['compile_s']:.1f} | {r['frame_s'] * 1e3:.1f} | {np_s / r['frame_s']:.0f} | "
+                 f"{r['frame_s'] / limit:.1f} | {r['inside']:,} | "
+                 f"{'yes' if r['same_mask'] else 'NO (' + str(r['mismatch']) + ' pixels)'} |")
+    tt = pro["tiles"]
+    for th, (med, mn) in tt["wall"].items():
+        L.append(f"| tiles, {th} thread{'s' if th > 1 else ''} (median of {tt['repeats']}) | "
+                 f"{tt['build_s']:.2f} (tape) | {med * 1e3:.2f} | {np_s / med:.0f} | {med / limit:.2f} | "
+                 f"{int(tt['mask'].sum()):,} | – |")
+    L.append(f"| tiles, 1 thread, CPU time | – | {tt['cpu1'][0] * 1e3:.2f} | {np_s / tt['cpu1'][0]:.0f} | "
+             f"{tt['cpu1'][0] / limit:.2f} | | |")
+    L.append("")
+    st = tt["stats"]
+    L.append(f"Tiles {tt['sizes']} (tile edge per level; each tile's ≤ 16 sub-tiles are one interval "
+             f"evaluation, one SIMD lane each): tape {tt['tape_len']} instructions;")
+    for lvl, size in enumerate(tt["sizes"]):
+        L.append(f"level {lvl} ({size} px): {st.tiles[lvl]:,} tiles, {st.filled_in[lvl]:,} filled inside, "
+                 f"{st.filled_out[lvl]:,} outside, mean tape {st.mean_tape[lvl]:.0f};")
+    L.append(f"pixels evaluated pointwise {st.leaf_pixels:,} ({st.leaf_pixels / n / n:.1%}), "
+             f"mean leaf tape {st.leaf_ops / max(1, st.leaf_pixels / 64):.0f} instructions.")
+    L.append("")
+    best2 = tt["wall"].get(2, tt["wall"][1])[0]
+    tg = ["Targets:", ""]
+    tg.append(f"- tiles < 10 ms at 1024² on 2 threads: {best2 * 1e3:.2f} ms wall "
+              f"({'met' if n == 1024 and best2 < 0.010 else 'NOT met' if n == 1024 else 'n/a (quick run)'}); "
+              f"1-thread CPU time {tt['cpu1'][0] * 1e3:.2f} ms.")
+    tg.append("- same image as brute force: " + (", ".join(
+        f"{be} {'identical' if r['same_mask'] else str(r['mismatch']) + ' pixels differ'}"
+        for be, r in pro["backends"].items()) or "no brute-force backend in this run")
+              + " (tests/backends/test_tiles.py checks it bit for bit against a float32 evaluation of the same SSA).")
+    for be, r in pro["backends"].items():
+        tg.append(f"- {be}: {np_s / r['frame_s']:.0f}× NumPy ({'met' if np_s / r['frame_s'] >= 50 else 'NOT met'}: ≥ 50×); "
+                  f"{r['frame_s'] / limit:.1f}× the arithmetic limit ({'met' if r['frame_s'] <= 3 * limit else 'NOT met'}: ≤ 3×); "
+                  f"tiles (2 threads) are {r['frame_s'] / best2:.0f}× faster.")
+    L += tg + [""]
+    L += [f"### Pyroclastic sphere (examples/pyro.vol, field `pyro`)", "",
+          f"{pyro['npts']:,} random points in [-1.5, 1.5]³ (NumPy: a 1/20 subset), one batch call; medians of 5 (NumPy 3). "
+          f"The tile renderer does not apply: the field uses operations the tape VM does not have "
+          f"(hashgrad, floor, pow, select, gt), so `render_mask` falls back to the LLVM backend.", "",
+          "| backend | compile s | value Mpoints/s | gradient Mpoints/s | value × NumPy |", "|---|---:|---:|---:|---:|"]
+    npr = next((r for r in pyro["rows"] if r["backend"] == "numpy"), None)
+    for r in pyro["rows"]:
+        ratio = f"{r['value_pps'] / npr['value_pps']:.0f}" if npr else "–"
+        L.append(f"| {r['backend']} | {r['compile_s']:.2f} | {r['value_pps'] / 1e6:.2f} | {r['grad_pps'] / 1e6:.2f} | {ratio} |")
+    L.append("")
+    L += ["### What each backend does here", "",
+          "API: `vdsl.backends.tiles.render_mask(prog_or_field_ir_or_node, n=1024, extent=1.0, "
+          "threads=2, field=None, z=0.0, sizes=(128, 32, 8), fallback=True)` → uint8 (n, n), 1 "
+          "inside (value > 0), rows top to bottom (y up); `TileRenderer(...).render(n, values=True, "
+          "stats=True)` also gives the float32 values (NaN in interval-decided tiles) and per-level "
+          "statistics; `time_render(...)` times it; `Tape` exposes `interval`, `shorten` and `eval` "
+          "of the C VM. Tape operations: const, var, add, sub, mul (x·x as square), div, neg, sqrt, "
+          "min, max, abs, exp, log, sin, cos; anything else raises `TapeUnsupported` (or falls back).",
+          "",
+          "- **tiles** (runtime_c/tape.c through vdsl/backends/tiles.py): the SSA of `linearise` "
+          "as a flat tape; float32 interval arithmetic over 16 sub-tiles per pass (one SIMD lane "
+          "each), decided min/max dropped and dead code removed per tile, leaves evaluated per "
+          "pixel 64 lanes at a time; POSIX threads share the top-level tiles. Exactness: float32 "
+          "rounding is monotone, so the float32 interval bounds contain every float32 pointwise "
+          "value; a branch is pruned only where every pixel takes it; the leaves run the same IEEE "
+          "operations as the backends, so the values (not just the mask) are bit-identical.",
+          "- **LLVM**: brute force over all pixels (one JIT-compiled loop, single-threaded), the "
+          "reference and the fallback of `render_mask` for fields the tape VM cannot read. LLVM "
+          "does *not* JIT-compile the pruned tapes: they are interpreted by the C tape VM (a "
+          "per-tile JIT would cost more to compile than the tile takes to interpret).",
+          "- **C**: brute force, the generated C99 compiled by cc, single-threaded loop.",
+          "- **OpenCL**: brute force, one work-item per point, on PoCL's CPU device (all cores).",
+          ""]
+    if "opencl" in pro["backends"]:
+        notes.append("the OpenCL compile time is a lower bound: PoCL generates the work-group code "
+                     "at the first launch (the untimed warm-up call)")
+    if notes:
+        L += ["Notes from this run:", ""] + [f"- {x}" for x in notes] + [""]
+    return "\n".join(L)
+
+
+def write_section(path: Path, text: str) -> None:
+    """Replace the '## Fields' section of path (create the file if missing)."""
+    doc = path.read_text() if path.exists() else "# Performance\n\n"
+    m = re.search(r"^## Fields\n.*?(?=^## |\Z)", doc, re.M | re.S)
+    if m:
+        doc = doc[:m.start()] + text + "\n" + doc[m.end():]
+    else:
+        doc = doc.rstrip("\n") + "\n\n" + text + "\n"
+    path.write_text(doc)
+
+
+def main(quick: bool = False, out_dir=None, docs=None):
+    """Run the benchmark; write fields_bench.csv / .md to out_dir (if given); print the table."""
+    rows: list = []
+    notes: list = []
+    mach = machine()
+    pro = bench_prospero(quick, rows, notes)
+    pyro = bench_pyro(quick, rows, notes)
+    md = to_markdown(mach, pro, pyro, notes)
+    print(md)
+    if out_dir is not None:
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        with open(out / "fields_bench.csv", "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(["section", "evaluator", "metric", "value", "unit", "note"])
+            w.writerows(rows)
+        (out / "fields_bench.md").write_text(md + "\n")
+    if docs is not None:
+        write_section(Path(docs), md)
+    return rows, md
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="256² Prospero without compiled brute force, 1e5 pyro points")
+    ap.add_argument("--out-dir", default=None)
+    ap.add_argument("--docs", default=None, help="replace the '## Fields' section of this file")
+    a = ap.parse_args()
+    main(a.quick, a.out_dir, a.docs)
