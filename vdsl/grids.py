@@ -15,6 +15,7 @@ import numpy as np
 from .errors import NOWHERE, VolRenderError
 from .ir import build as B
 from .ir import gridref
+from .ir.evaluate import interval
 from .ir.fieldvalue import FieldValue
 from .ir.node import VARS
 from .ir.simplify import simplify
@@ -43,8 +44,24 @@ def _stamp_component(node, spec, lo, hi, blend, kind_label):
     grid = Grid(shape, kind, block=spec.block if kind != "dense" else 8, background=0.0,
                 voxel_size=voxel, origin=lo)
     exe = compile_c([FieldIR("stamp", "scalar", (node,), None)], "float32")
+
+    tally = {"calls": 0, "decided": 0}
+
+    def bounds_over(blo, bhi):
+        # Interval bounds of the field's IR over a region of blocks: where they pin the field
+        # to one constant that leaves the background unchanged, the stamper skips the region.
+        # The bounds are computed in Python; once they have decided fewer than 1 in 8 of 64+
+        # regions, they stop being asked (an unknown bound is always sound).
+        if tally["calls"] >= 64 and tally["decided"] * 8 < tally["calls"]:
+            return -math.inf, math.inf
+        tally["calls"] += 1
+        (ilo, ihi), = interval([node], blo[None, :].astype(float), bhi[None, :].astype(float))
+        if ilo[0] == ihi[0]:
+            tally["decided"] += 1
+        return float(ilo[0]), float(ihi[0])
+
     grid.stamp(exe.address("vdsl_stamp"), (lo, hi), blend=BLEND_NAMES[blend.mode],
-               alpha=blend.alpha if blend.alpha is not None else 0.5)
+               alpha=blend.alpha if blend.alpha is not None else 0.5, interval=bounds_over)
     grid._exe = exe  # keep the stamped code alive with the grid
     data = grid.data
     vlo = float(min(0.0, data.min())) if data.size else 0.0

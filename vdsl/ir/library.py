@@ -41,10 +41,22 @@ def _mat_nodes(m) -> tuple:
     return tuple(B._n(float(c)) for c in np.asarray(m).reshape(-1))
 
 
+def _safe_div(a, b, ok):
+    """select(ok, a / b, 0) whose derivative is finite where ok is false: the division there
+    is by 1, so the reverse sweep never forms 0/0 or 0*inf in the unchosen branch."""
+    return B.select(ok, B.div(a, B.select(ok, b, 1.0)), 0.0)
+
+
 def _safe_normalize(comps):
-    n2 = vdot(comps, comps)
-    inv = B.select(B.gt(n2, 0.0), B.div(1.0, B.sqrt(n2)), 0.0)  # normalize(0) = 0
-    return tuple(B.mul(c, inv) for c in comps)
+    """v / |v|, scale-invariant: v is first divided by m = max |v_i|, so |w|^2 is in [1, 3]
+    and neither underflows (tiny v) nor overflows (huge v); normalize(0) = 0, derivative 0.
+    The scaling cancels exactly in the derivative too (normalize(c w) = normalize(w))."""
+    m = _reduce(B.max_, [B.abs_(c) for c in comps])
+    ok = B.gt(m, 0.0)
+    w = tuple(_safe_div(c, m, ok) for c in comps)
+    n2 = vdot(w, w)
+    inv = _safe_div(1.0, B.sqrt(n2), B.gt(n2, 0.0))
+    return tuple(B.mul(c, inv) for c in w)
 
 
 def _reduce(op, nodes):
@@ -72,7 +84,7 @@ def npt_step(f_node, point):
     fv = FieldValue("scalar", (f_node,)).compose(point).s
     gp = FieldValue("vector", g).compose(point).comps
     g2 = vdot(gp, gp)
-    k = B.select(B.gt(g2, 0.0), B.div(fv, g2), 0.0)
+    k = _safe_div(fv, g2, B.gt(g2, 0.0))   # finite derivative (Jacobian of npt) there too
     return tuple(B.sub(p, B.mul(k, gi)) for p, gi in zip(point, gp)), fv
 
 
