@@ -14,6 +14,7 @@ import numpy as np
 
 from ..codegen.emit import FieldIR, entry_names
 from ..codegen.llvm import emit_module
+from ..errors import InternalError
 from .base import DTYPE, Executable, split_run
 
 _init_lock = threading.Lock()
@@ -41,8 +42,16 @@ class LLVMLibrary(Executable):
         self.precision = precision
         tm = _machine()
         self.ir_text = str(emit_module(fields, precision))
-        mod = llvm.parse_assembly(self.ir_text)
-        mod.verify()
+        try:
+            mod = llvm.parse_assembly(self.ir_text)
+            mod.verify()
+        except RuntimeError as exc:  # invalid generated IR is vdsl's bug: keep the evidence
+            import hashlib
+
+            from .cbuild import cache_dir
+            path = cache_dir() / f"failed-{hashlib.sha256(self.ir_text.encode()).hexdigest()[:16]}.ll"
+            path.write_text(self.ir_text)
+            raise InternalError(f"generated LLVM IR is invalid; it is saved in {path}\n{str(exc)[:2000]}") from None
         pto = llvm.PipelineTuningOptions(speed_level=3)
         pto.loop_vectorization = True
         pto.slp_vectorization = True
