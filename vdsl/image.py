@@ -10,11 +10,11 @@ sees a half-written file, and a failed write leaves any previous file untouched.
 """
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from .fileio import atomic_writer
 
 _STANDARD = {"channels", "compression", "dataWindow", "displayWindow", "lineOrder",
              "pixelAspectRatio", "screenWindowCenter", "screenWindowWidth", "type"}
@@ -65,7 +65,7 @@ class Image:
         def writer(tmp):
             with OpenEXR.File(header, channels) as f:
                 f.write(str(tmp))
-        _atomic_write(path, writer)
+        atomic_writer(path, writer)
         return path
 
     # -- PNG preview ---------------------------------------------------------------------
@@ -88,24 +88,8 @@ class Image:
         info = PngImagePlugin.PngInfo()
         for k, v in self.metadata.items():
             info.add_text(k, v)
-        _atomic_write(path, lambda tmp: im.save(str(tmp), format="PNG", pnginfo=info))
+        atomic_writer(path, lambda tmp: im.save(str(tmp), format="PNG", pnginfo=info))
         return path
-
-
-def _atomic_write(path: Path, writer):
-    folder = path.parent if str(path.parent) else Path(".")
-    folder.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix="." + path.name + ".", suffix=".tmp", dir=folder)
-    os.close(fd)
-    try:
-        writer(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
 
 
 def read_exr(path) -> Image:
