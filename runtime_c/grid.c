@@ -4,6 +4,28 @@
 #include <stdlib.h>
 #include <string.h>
 
+/* The rule (docs/stability.md): no NaN or Inf is ever written into a grid, and stored values
+ * stay within +-VDSL_GRID_VALUE_MAX = 1e30 (the marcher's density cap), so that interpolation
+ * and finite differences (differences of values, divided by the voxel size) cannot overflow
+ * either.  A stamped field value or blend result that is NaN becomes the channel's background;
+ * one beyond +-1e30 (Inf included) becomes +-1e30; every replacement is counted (process-wide,
+ * read with vdsl_grid_nonfinite_replaced).  vdsl_grid_set refuses such values (VDSL_ERR_ARG)
+ * and vdsl_grid_create such a background. */
+#define VDSL_GRID_VALUE_MAX ((vdsl_real)1e30)
+static int64_t g_nonfinite_replaced = 0;
+
+int64_t vdsl_grid_nonfinite_replaced(void) { return g_nonfinite_replaced; }
+
+static int is_finite_real(vdsl_real v) { return v <= VDSL_GRID_VALUE_MAX && v >= -VDSL_GRID_VALUE_MAX; }
+
+static vdsl_real finite_or(vdsl_real v, vdsl_real bg)
+{
+    if (is_finite_real(v)) return v;
+    g_nonfinite_replaced++;
+    if (v != v) return bg;
+    return v > 0 ? VDSL_GRID_VALUE_MAX : -VDSL_GRID_VALUE_MAX;
+}
+
 /* layout checks: the header must have no implicit padding so that OpenCL sees the same bytes */
 typedef char vdsl_header_size_check[(sizeof(vdsl_grid_header) ==
                                      4 * 8 + 16 * 4 + 16 * sizeof(vdsl_real)) ? 1 : -1];
@@ -68,8 +90,13 @@ vdsl_grid *vdsl_grid_create(int kind, int32_t nx, int32_t ny, int32_t nz, int ch
     h->bx = (int32_t)(((int64_t)nx + block - 1) >> lb);
     h->by = (int32_t)(((int64_t)ny + block - 1) >> lb);
     h->bz = (int32_t)(((int64_t)nz + block - 1) >> lb);
-    for (c = 0; c < 4; c++)
+    for (c = 0; c < 4; c++) {
         h->background[c] = background ? background[c < channels ? c : 0] : 0;
+        if (!is_finite_real(h->background[c])) {
+            free(g);
+            return NULL;
+        }
+    }
     for (c = 0; c < 3; c++) {
         h->origin[c] = origin ? origin[c] : 0;
         h->voxel_size[c] = voxel_size ? voxel_size[c] : 1;
@@ -187,6 +214,9 @@ int vdsl_grid_set(vdsl_grid *g, int64_t i, int64_t j, int64_t k, const vdsl_real
     int c, err = VDSL_OK;
     if ((uint64_t)i >= (uint64_t)h->nx || (uint64_t)j >= (uint64_t)h->ny || (uint64_t)k >= (uint64_t)h->nz)
         return VDSL_ERR_RANGE;
+    for (c = 0; c < h->channels; c++)
+        if (!is_finite_real(value[c]))
+            return VDSL_ERR_ARG;
     if (h->kind != VDSL_GRID_DENSE) {
         const int lb = h->log2_block;
         if (block_get(g, i >> lb, j >> lb, k >> lb, 1, &err) < 0)
@@ -347,7 +377,7 @@ static void const_block(stamp_ctx *s, const int64_t *b, const vdsl_real *cval, i
                 }
                 p = g->data + voxel_off(g, bn, i, j, k);
                 for (c = 0; c < ch; c++)
-                    p[c] = blend1(s->blend, s->alpha, p[c], cval[c]);
+                    p[c] = finite_or(blend1(s->blend, s->alpha, p[c], cval[c]), g->h.background[c]);
             }
 }
 
@@ -383,6 +413,8 @@ static void eval_block(stamp_ctx *s, const int64_t *b)
     if (n == 0)
         return;
     s->field(n, s->xyz, s->vals);
+    for (p = 0; p < n * ch; p++)
+        s->vals[p] = finite_or(s->vals[p], h->background[p % ch]);
     if (h->kind == VDSL_GRID_DENSE) {
         bn = 0;
     } else {
@@ -412,7 +444,7 @@ static void eval_block(stamp_ctx *s, const int64_t *b)
         for (p = 0; p < n; p++) {
             vdsl_real *d = base + s->offs[p];
             for (c = 0; c < ch; c++)
-                d[c] = blend1(s->blend, s->alpha, d[c], s->vals[p * ch + c]);
+                d[c] = finite_or(blend1(s->blend, s->alpha, d[c], s->vals[p * ch + c]), h->background[c]);
         }
     }
 }

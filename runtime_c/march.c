@@ -220,9 +220,17 @@ VDSL_INLINE vdsl_real vdsl_phase_iso(void) {
 }
 
 VDSL_INLINE vdsl_real vdsl_phase_hg(vdsl_params_ptr p, vdsl_real c) {   /* (3.8) */
+    /* Cancellation-free as |g| -> 1 (docs/stability.md): 1 + g^2 - 2gc is written as a sum of
+       two non-negative terms, (1 - g)^2 + 2g(1 - c) for g >= 0 and (1 + g)^2 - 2g(1 + c) for
+       g < 0, and 1 - g^2 as (1 - g)(1 + g).  |g| is clamped to 1 - 2^-24: a g that the checker
+       accepted (|g| < 1) may round to +-1 in the float parameter block, where (3.8) is 0/0. */
+    const vdsl_real gmax = VR(0.99999994039535522);   /* 1 - 2^-24 */
     vdsl_real g = VR(p->phase_g);
-    vdsl_real den = VR(1) + g * g - VR(2) * g * c;
-    return (VR(1) - g * g) / (VR(4) * VDSL_PI_R * den * sqrt(den));
+    if (g > gmax) g = gmax;
+    if (g < -gmax) g = -gmax;
+    vdsl_real den = g >= VR(0) ? (VR(1) - g) * (VR(1) - g) + VR(2) * g * (VR(1) - c)
+                               : (VR(1) + g) * (VR(1) + g) - VR(2) * g * (VR(1) + c);
+    return (VR(1) - g) * (VR(1) + g) / (VR(4) * VDSL_PI_R * den * sqrt(den));
 }
 
 /* Fournier-Forand (3.9-3.12), cancellation-free form:
@@ -358,20 +366,28 @@ VDSL_INLINE float vdsl_dsm_vertex(vdsl_params_ptr p, VDSL_SCENE_DATA_T scene, in
 /* ---------------------------------------------------------------------------------------- */
 /* camera (seed 3.4, with u_C = n_C x v_C so that +x is on the right; see docs/marcher.md)   */
 /* ---------------------------------------------------------------------------------------- */
-VDSL_INLINE void vdsl_camera_ray(vdsl_params_ptr p, vdsl_real px, vdsl_real py, vdsl_real d[3]) {
+VDSL_INLINE void vdsl_camera_ray_p(vdsl_params_ptr p, vdsl_real px, vdsl_real py, vdsl_preal d[3]) {
     /* px, py: pixel coordinates of the sample, (0,0) the top-left corner of the image.
-       Normalised image coordinates: x right, y up (3.35). */
-    vdsl_real xn = px / VR(p->width);
-    vdsl_real yn = VR(1) - py / VR(p->height);
-    vdsl_real u = (VR(2) * xn - VR(1)) * VR(p->tan_u);
-    vdsl_real v = (VR(2) * yn - VR(1)) * VR(p->tan_v);
-    vdsl_real len2 = VR(0);
+       Normalised image coordinates: x right, y up (3.35).  Computed in vdsl_preal (double
+       where available): at a narrow field of view the pixel offsets u, v are tiny against
+       n_C and a float sum would quantise them (docs/stability.md, far coordinates). */
+    vdsl_preal xn = (vdsl_preal)px / (vdsl_preal)p->width;
+    vdsl_preal yn = (vdsl_preal)1 - (vdsl_preal)py / (vdsl_preal)p->height;
+    vdsl_preal u = ((vdsl_preal)2 * xn - (vdsl_preal)1) * (vdsl_preal)p->tan_u;
+    vdsl_preal v = ((vdsl_preal)2 * yn - (vdsl_preal)1) * (vdsl_preal)p->tan_v;
+    vdsl_preal len2 = (vdsl_preal)0;
     for (int k = 0; k < 3; ++k) {    /* q + n_C (3.36), normalised (3.37) */
-        d[k] = u * VR(p->cam_u[k]) + v * VR(p->cam_v[k]) + VR(p->cam_n[k]);
+        d[k] = u * (vdsl_preal)p->cam_u[k] + v * (vdsl_preal)p->cam_v[k] + (vdsl_preal)p->cam_n[k];
         len2 += d[k] * d[k];
     }
-    vdsl_real inv = VR(1) / sqrt(len2);
+    vdsl_preal inv = (vdsl_preal)1 / sqrt(len2);
     for (int k = 0; k < 3; ++k) d[k] *= inv;
+}
+
+VDSL_INLINE void vdsl_camera_ray(vdsl_params_ptr p, vdsl_real px, vdsl_real py, vdsl_real d[3]) {
+    vdsl_preal dp[3];
+    vdsl_camera_ray_p(p, px, py, dp);
+    for (int k = 0; k < 3; ++k) d[k] = (vdsl_real)dp[k];
 }
 
 /* ---------------------------------------------------------------------------------------- */
@@ -451,12 +467,48 @@ VDSL_INLINE void vdsl_sample_color(vdsl_params_ptr p, VDSL_SCENE_DATA_T scene, v
 VDSL_INLINE void vdsl_march_pixel(vdsl_params_ptr p, VDSL_SCENE_DATA_T scene, vdsl_dsm_ptr dsm,
                                   int px, int py, float out[4], vdsl_acc *acc) {
     vdsl_real o[3], d[3];
-    for (int k = 0; k < 3; ++k) o[k] = VR(p->eye[k]);
-    vdsl_camera_ray(p, (vdsl_real)px + VR(0.5), (vdsl_real)py + VR(0.5), d);
-    vdsl_ray_iv r;
-    vdsl_ray_intervals(p, VDSL_NUM_VOLUMES, o, d, VR(p->t_near), VR(p->t_far), &r);
-
+    vdsl_preal dp[3];
+    vdsl_camera_ray_p(p, (vdsl_real)px + VR(0.5), (vdsl_real)py + VR(0.5), dp);
+    for (int k = 0; k < 3; ++k) { o[k] = VR(p->eye[k]); d[k] = (vdsl_real)dp[k]; }
     vdsl_real step = VR(p->step), kappa = VR(p->kappa), thr = VR(p->threshold);
+    /* Local frame (docs/stability.md): the ray origin moves forward along the ray to the
+       lattice point K*step just before the first box entry (K >= 0 from the unclipped boxes,
+       so it does not depend on near/far), computed in vdsl_preal.  Ray parameters then stay
+       small where samples are taken, so a camera far from the volumes (1e4..1e6) keeps the
+       step resolution instead of ulp(distance); the lattice (k + off) * step is the same set
+       of points in both frames because the shift is a whole number of steps. */
+    vdsl_preal shift = (vdsl_preal)0;
+    {
+        vdsl_real emin = VR(INFINITY);
+        for (int v = 0; v < VDSL_NUM_VOLUMES; ++v) {
+            vdsl_real a, b;
+            if (vdsl_ray_box(p->vol_lo[v], p->vol_hi[v], o, d, &a, &b) && b >= VR(0)) {
+                if (a < VR(0)) a = VR(0);
+                if (a < emin) emin = a;
+            }
+        }
+        if (emin < VR(INFINITY) && emin > VR(0)) {
+            vdsl_preal K = floor((vdsl_preal)emin / (vdsl_preal)step);
+            if (K > (vdsl_preal)0) shift = K * (vdsl_preal)step;
+        }
+        /* Rounding the new origin moves the whole ray by up to half its ulp: worth it only
+           when the origin lands nearer the world origin than the distance it moved (a camera
+           far from the volumes); a scene translated far away together with its camera keeps
+           the eye, which is exact. */
+        vdsl_preal omax = (vdsl_preal)0;
+        for (int k = 0; k < 3; ++k) {
+            vdsl_preal ok = fabs((vdsl_preal)p->eye[k] + shift * dp[k]);
+            if (ok > omax) omax = ok;
+        }
+        if (!(omax < shift)) shift = (vdsl_preal)0;
+    }
+    if (shift > (vdsl_preal)0)
+        for (int k = 0; k < 3; ++k)
+            o[k] = (vdsl_real)((vdsl_preal)p->eye[k] + shift * dp[k]);
+    vdsl_ray_iv r;
+    vdsl_ray_intervals(p, VDSL_NUM_VOLUMES, o, d, (vdsl_real)((vdsl_preal)p->t_near - shift),
+                       (vdsl_real)((vdsl_preal)p->t_far - shift), &r);
+
     uint32_t key = vdsl_hash32(vdsl_hash32((uint32_t)py * (uint32_t)p->width + (uint32_t)px)
                                ^ vdsl_hash32(p->frame * 0x9E3779B9u + p->seed));
 #if VDSL_JITTER
@@ -466,9 +518,10 @@ VDSL_INLINE void vdsl_march_pixel(vdsl_params_ptr p, VDSL_SCENE_DATA_T scene, vd
     (void)key;
 #endif
     vdsl_real T = VR(1);
+    vdsl_real tau_sum = VR(0);   /* optical depth so far: alpha = -expm1(-tau_sum), not 1 - T */
     vdsl_real L[3] = {VR(0), VR(0), VR(0)};
     vdsl_real rv[VDSL_NUM_VOLUMES];
-    vdsl_real t = VR(p->t_near), s0, s1;
+    vdsl_real t = (vdsl_real)((vdsl_preal)p->t_near - shift), s0, s1;
     int done = !(T > thr);
     while (!done && vdsl_find_segment(scene, &r, VDSL_NUM_VOLUMES, t, &s0, &s1)) {
         vdsl_i64 k = (vdsl_i64)floor(s0 / step - off);
@@ -523,6 +576,7 @@ VDSL_INLINE void vdsl_march_pixel(vdsl_params_ptr p, VDSL_SCENE_DATA_T scene, vd
                 (void)rho;
 #endif
                 T *= exp(-tau);                                                                /* 3.24 */
+                tau_sum += tau;
                 if (!(T >= thr)) { done = 1; break; }   /* early termination */
             }
             a = b;
@@ -531,7 +585,9 @@ VDSL_INLINE void vdsl_march_pixel(vdsl_params_ptr p, VDSL_SCENE_DATA_T scene, vd
         t = s1;
     }
     for (int q = 0; q < 3; ++q) out[q] = (float)vdsl_clean(L[q], acc);
-    vdsl_real alpha = VR(1) - T;
+    /* 1 - T cancels for optically thin rays (T = 0.9999999 in float: alpha 1e-7 or 0);
+       T = exp(-tau_sum) up to rounding, so -expm1(-tau_sum) is the same alpha, exact */
+    vdsl_real alpha = -expm1(-tau_sum);
     out[3] = (float)vdsl_clean(alpha, acc);
 }
 

@@ -48,8 +48,8 @@ def scene_objects(prog, width=None, height=None):
         raise _error(prog, "the script has no camera block: add e.g. "
                            "camera main { eye = (0, 0, 4); look_at = (0, 0, 0) }")
     r = c.render
-    w = int(width or r.width)
-    h = int(height or r.height)
+    w = int(width if width is not None else r.width)
+    h = int(height if height is not None else r.height)
     if w <= 0 or h <= 0:
         raise _error(prog, f"the image must have a positive size, got {w}x{h}", r.span)
     vols = []
@@ -181,6 +181,9 @@ def render_region(prog, y0: int, y1: int, x0: int = 0, x1: int | None = None,
     return out
 
 
+_last_dsm: dict = {}     # {"key", "dsm", "scene"}: the DSMs of the last region rendered
+
+
 def _c_rows(scene, camera, vols, lights, settings, data, y0, y1, threads):
     """Rows [y0, y1) of the C marcher's image: (y1 - y0, W, 4) float32, and RenderStats."""
     import ctypes
@@ -191,9 +194,17 @@ def _c_rows(scene, camera, vols, lights, settings, data, y0, y1, threads):
     t0 = time.perf_counter()
     dsm_ptr = None
     if ndsm:
-        dsm, sts = scene.build_dsm(params, ndsm, data)
-        for st in sts:
-            stats.merge(st)
+        # the tiles of one frame share its DSMs: keep the last one built in this process
+        key = (id(scene), bytes(params), None if data is None else hash(np.asarray(data).tobytes()))
+        hit = _last_dsm.get("key") == key
+        if hit:
+            dsm = _last_dsm["dsm"]
+        else:
+            _last_dsm.clear()
+            dsm, sts = scene.build_dsm(params, ndsm, data)
+            for st in sts:
+                stats.merge(st)
+            _last_dsm.update(key=key, dsm=dsm, scene=scene)
         dsm_ptr = dsm.ctypes.data
     t1 = time.perf_counter()
     W = params.width

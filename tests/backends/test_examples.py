@@ -26,7 +26,7 @@ def _fields():
 def test_example_field_agrees(path, name, backend):
     prog = vdsl.load(path)
     ref = prog.field(name, backend="numpy")
-    gridded = any(n.op == "gridsample" for n in topo_order(list(ref.ir.value)))
+    gridded = any(n.op in ("gridsample", "gridgrad") for n in topo_order(list(ref.ir.value)))
     if gridded and backend == "opencl":   # a stated limitation, with a clear error
         with pytest.raises(vdsl.VolError, match="opencl backend cannot"):
             prog.field(name, backend=backend, precision="float64")(PTS)

@@ -75,16 +75,22 @@ def cpt_of(f: FieldValue) -> tuple:
     return tuple(B.sub(x, B.mul(f.s, gi)) for x, gi in zip(VARS, g))
 
 
+MAX_NPT_STEP = 1e6
+
+
 def npt_step(f_node, point):
     """One near-point step (eq. 10.15) evaluated at `point`: p - f(p) ∇f(p) / |∇f(p)|².
 
-    Where |∇f|² = 0 (an extremum or saddle) the step is not defined: the point stays put.
+    Where |∇f|² = 0 (an extremum or saddle) the step is not defined, and where it is tiny the
+    step |f|/|∇f| is meaningless (the linearisation finds no surface a million units away) and
+    overflows with its Jacobian: the point stays put unless |f| < 1e6 |∇f| (MAX_NPT_STEP).
     """
     g = gradient(f_node)
     fv = FieldValue("scalar", (f_node,)).compose(point).s
     gp = FieldValue("vector", g).compose(point).comps
     g2 = vdot(gp, gp)
-    k = _safe_div(fv, g2, B.gt(g2, 0.0))   # finite derivative (Jacobian of npt) there too
+    ok = B.gt(B.mul(g2, MAX_NPT_STEP ** 2), B.mul(fv, fv))
+    k = _safe_div(fv, g2, ok)   # finite derivative (Jacobian of npt) there too
     return tuple(B.sub(p, B.mul(k, gi)) for p, gi in zip(point, gp)), fv
 
 
