@@ -68,3 +68,15 @@ def test_png_preview(tmp_path):
 def test_shape_checked():
     with pytest.raises(ValueError):
         Image(np.zeros((4, 4, 3), np.float32))
+
+
+def test_written_files_honour_the_umask(tmp_path):
+    import os
+    import numpy as np
+    from vdsl.image import Image
+    old = os.umask(0o022)
+    try:
+        p = Image(np.zeros((2, 2, 4), np.float32)).write(tmp_path / "a.exr")
+    finally:
+        os.umask(old)
+    assert (p.stat().st_mode & 0o777) == 0o644
