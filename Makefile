@@ -3,7 +3,7 @@ PY      ?= python3
 VENV    := .venv
 VPY     := $(VENV)/bin/python
 STAMP   := $(VENV)/.installed
-EXAMPLE ?= examples/sphere.vol
+EXAMPLE ?= examples/default.vol
 NAME    := $(basename $(notdir $(EXAMPLE)))
 
 .PHONY: render test venv gallery bench clean
@@ -23,6 +23,12 @@ render: $(STAMP)
 
 test: $(STAMP)
 	$(VPY) -m pytest tests
+
+# The figures of the seed as examples/fig_*.vol -> docs/images/gallery/*.png + docs/gallery.md.
+# matplotlib (the optional `plots` extra) draws the phase plots; without it they are skipped.
+gallery: $(STAMP)
+	$(VPY) -c "import matplotlib" 2>/dev/null || $(VPY) -m pip install -q -e '.[plots]' || echo "matplotlib unavailable: figs. 3.1-3.2 will be skipped"
+	$(VPY) benchmarks/gallery.py
 
 bench: $(STAMP)
 	$(VENV)/bin/vdslc bench fields -o out/bench
