@@ -61,3 +61,13 @@ def test_llvm_render_matches_c_render():
     a = vdsl.render(prog, backend="c", width=33, height=33).rgba
     b = vdsl.render(prog, backend="llvm", width=33, height=33).rgba
     assert np.allclose(a, b, atol=1e-5)
+
+
+def test_progress_bar_only_when_asked_or_on_a_terminal(capsys):
+    prog = vdsl.load(SPHERE)
+    vdsl.render(prog, width=16, height=16)              # stderr is not a terminal here
+    assert capsys.readouterr().err == ""
+    a = vdsl.render(prog, width=16, height=16, progress=True).rgba
+    err = capsys.readouterr().err
+    assert "march" in err and "row" in err
+    assert np.array_equal(a, vdsl.render(prog, width=16, height=16).rgba)

@@ -7,12 +7,18 @@ from .program import Field, Program, load, loads
 
 __version__ = "0.1.0"
 __all__ = ["load", "loads", "Program", "Field", "VolError", "VolSyntaxError", "VolKindError",
-           "VolNameError", "VolValueError", "VolRenderError", "InternalError", "render", "import_vm"]
+           "VolNameError", "VolValueError", "VolRenderError", "InternalError", "render", "render_sequence", "import_vm"]
 
 
 def render(prog, **kw):
     from .renderer import render as _render
     return _render(prog, **kw)
+
+
+def render_sequence(path_or_text, frames, output_pattern, **kw):
+    """Render frames of a script to files, on a Dask cluster or in process (docs/distributed.md)."""
+    from .distributed import render_sequence as _render_sequence
+    return _render_sequence(path_or_text, frames, output_pattern, **kw)
 
 
 def import_vm(path):

@@ -91,8 +91,30 @@ def cmd_eval(args) -> int:
 
 
 def cmd_render(args) -> int:
+    if (args.frames is not None or args.tiles is not None or args.scheduler is not None
+            or args.workers is not None):
+        from .distributed import render_cli as sequence_cli   # docs/distributed.md
+        return sequence_cli(args)
     from .renderer import render_cli
     return render_cli(args)
+
+
+def _frames_arg(text: str) -> str:
+    from .distributed import FrameSpecError, parse_frames
+    try:
+        parse_frames(text)
+    except FrameSpecError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
+def _tiles_arg(text: str) -> str:
+    from .distributed import FrameSpecError, parse_tiles
+    try:
+        parse_tiles(text)
+    except FrameSpecError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
 
 
 def cmd_bench(args) -> int:
@@ -141,7 +163,22 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--height", type=int)
     r.add_argument("--preview", help="also write a tone-mapped PNG here")
     r.add_argument("--stats", action="store_true", help="print the time of each phase")
-    r.add_argument("--threads", type=int, default=0, help="CPU threads (default: all cores)")
+    r.add_argument("--threads", type=int, default=0,
+                   help="CPU threads (default: all cores; 1 per task on a cluster)")
+    r.add_argument("--frames", type=_frames_arg, metavar="SPEC",
+                   help="render a sequence: 1-240, 5, 1-10:2 or a comma list; -o then names "
+                        "each frame with #### or %%04d (docs/distributed.md)")
+    r.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                   help="send the frames/tiles as tasks to this Dask scheduler")
+    r.add_argument("--workers", type=int, metavar="N",
+                   help="local Dask workers (default: one per core); 1: no Dask, in process")
+    r.add_argument("--tiles", type=_tiles_arg, metavar="N|RxC",
+                   help="split each frame into N row bands or R x C rectangles, one task each")
+    r.add_argument("--retries", type=int, default=3, metavar="N",
+                   help="reruns of a failed task (default 3)")
+    r.add_argument("--no-progress", action="store_true",
+                   help="no progress line on stderr (it is off anyway when stderr is not a "
+                        "terminal)")
     r.set_defaults(fn=cmd_render)
 
     b = sub.add_parser("bench", help="benchmarks and the accuracy/time study")

@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 import sys
 import time
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -99,8 +100,35 @@ def compile_scene(prog, backend: str = "c", precision: str = "float32", threads:
     return scene, eff
 
 
+class _progress_bar:
+    """A tqdm bar of rows on stderr while marching, only when stderr is a terminal (or asked)."""
+
+    def __init__(self, rows: int, enabled: bool | None):
+        self.rows, self.bar = rows, None
+        self.enabled = sys.stderr.isatty() if enabled is None else enabled
+
+    def __enter__(self):
+        if not self.enabled:
+            return None
+        from tqdm import tqdm
+        self.bar = tqdm(total=self.rows, unit="row", desc="march", file=sys.stderr, leave=False)
+        import threading
+        lock = threading.Lock()
+
+        def update(n):
+            with lock:
+                self.bar.update(n)
+        return update
+
+    def __exit__(self, *exc):
+        if self.bar is not None:
+            self.bar.close()
+        return False
+
+
 def render(prog, backend: str = "c", width: int | None = None, height: int | None = None,
-           precision: str | None = None, threads: int | None = None, timings: Timings | None = None):
+           precision: str | None = None, threads: int | None = None, timings: Timings | None = None,
+           progress: bool | None = None):
     timings = timings or Timings()
     precision = precision or prog.checked.render.precision or "float32"
     t0 = time.perf_counter()
@@ -108,7 +136,9 @@ def render(prog, backend: str = "c", width: int | None = None, height: int | Non
     scene, eff = compile_scene(prog, backend, precision, threads)
     timings.add("compile", time.perf_counter() - t0)
     data = getattr(scene, "scene_data", None)
-    img = scene.render(camera, vols, lights, settings, scene_data=data, report=False)
+    with _progress_bar(settings.height, progress) as bar:
+        img = scene.render(camera, vols, lights, settings, scene_data=data, report=False,
+                           progress=bar)
     st = img.stats
     timings.add("dsm", st.dsm_seconds)
     timings.add("march", st.render_seconds)
@@ -181,57 +211,36 @@ def render_region(prog, y0: int, y1: int, x0: int = 0, x1: int | None = None,
     return out
 
 
-_last_dsm: dict = {}     # {"key", "dsm", "scene"}: the DSMs of the last region rendered
+_dsms: "OrderedDict[tuple, tuple]" = OrderedDict()   # DSMs of the last regions' frames
+_DSM_KEEP = 4
 
 
 def _c_rows(scene, camera, vols, lights, settings, data, y0, y1, threads):
     """Rows [y0, y1) of the C marcher's image: (y1 - y0, W, 4) float32, and RenderStats."""
-    import ctypes
     scene._check(vols, lights)
     params, ndsm = M.make_params(camera, vols, lights, settings)
     stats = M.RenderStats()
-    keep, ptr = scene._data_ptr(data)
     t0 = time.perf_counter()
     dsm_ptr = None
     if ndsm:
-        # the tiles of one frame share its DSMs: keep the last one built in this process
+        # the tiles of one frame share its DSMs: keep the last few built in this process
         key = (id(scene), bytes(params), None if data is None else hash(np.asarray(data).tobytes()))
-        hit = _last_dsm.get("key") == key
-        if hit:
-            dsm = _last_dsm["dsm"]
+        hit = _dsms.get(key)
+        if hit is not None:
+            _dsms.move_to_end(key)
+            dsm = hit[0]
         else:
-            _last_dsm.clear()
             dsm, sts = scene.build_dsm(params, ndsm, data)
             for st in sts:
                 stats.merge(st)
-            _last_dsm.update(key=key, dsm=dsm, scene=scene)
+            _dsms[key] = (dsm, scene)          # the scene is kept so that id(scene) stays unique
+            while len(_dsms) > _DSM_KEEP:
+                _dsms.popitem(last=False)
         dsm_ptr = dsm.ctypes.data
     t1 = time.perf_counter()
-    W = params.width
-    rows = np.zeros((y1 - y0, W, 4), dtype=np.float32)
-    # vdsl_render_rows_ex writes pixel (x, y) at rgba + (y*W + x)*4: hand it the address
-    # that puts row y0 at the start of `rows` (only rows [y0, y1) are touched).
-    base = rows.ctypes.data - y0 * W * 4 * 4
-    pp = ctypes.byref(params)
-    n = y1 - y0
-    nthreads = max(1, int(threads or scene.threads))
-    bounds = np.linspace(y0, y1, min(n, 8 * nthreads) + 1).astype(np.int64)
-    ranges = [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
-    cst = [M._CStats() for _ in ranges]
-
-    def one(i):
-        a, b = ranges[i]
-        scene.lib.vdsl_render_rows_ex(pp, ptr, dsm_ptr, a, b, ctypes.c_void_p(base),
-                                      ctypes.byref(cst[i]))
-    if nthreads == 1 or len(ranges) <= 1:
-        for i in range(len(ranges)):
-            one(i)
-    else:
-        from concurrent.futures import ThreadPoolExecutor
-        with ThreadPoolExecutor(nthreads) as ex:
-            list(ex.map(one, range(len(ranges))))
+    rows = np.zeros((y1 - y0, params.width, 4), dtype=np.float32)
+    cst = scene.march_rows(params, data, dsm_ptr, y0, y1, rows)
     for st in cst:
         stats.merge(st)
     stats.dsm_seconds, stats.render_seconds = t1 - t0, time.perf_counter() - t1
-    del keep
     return rows, stats

@@ -416,12 +416,13 @@ class _Scene:
 
     def render(self, camera: Camera, volumes: Sequence[Volume], lights: Sequence[Light] = (),
                settings: RenderSettings | None = None, scene_data: np.ndarray | None = None,
-               report: bool = True):
+               report: bool = True, progress=None):
+        """progress: None, or a callable(rows_done) called as bands of rows finish (C only)."""
         from ..image import Image
         settings = settings or RenderSettings()
         self._check(volumes, lights)
         params, ndsm = make_params(camera, volumes, lights, settings)
-        rgba, stats = self._render(params, ndsm, scene_data)
+        rgba, stats = self._render(params, ndsm, scene_data, progress)
         if report:
             _report(stats)
         img = Image(rgba, _metadata(camera, volumes, lights, settings, self.backend, stats))
@@ -476,11 +477,41 @@ class CScene(_Scene):
         del keep
         return dsm, out
 
-    def _render(self, params, ndsm, scene_data):
-        stats = RenderStats()
+    def march_rows(self, params, scene_data, dsm_ptr, y0: int, y1: int, out: np.ndarray,
+                   progress=None) -> list:
+        """March rows [y0, y1) of the frame into `out` ((y1 - y0, W, 4) float32), on the
+        scene's threads, in bands; progress(rows) after each band. Returns the bands' stats."""
         keep, ptr = self._data_ptr(scene_data)
+        W = params.width
+        # vdsl_render_rows_ex writes pixel (x, y) at rgba + (y*W + x)*4: hand it the address
+        # that puts row y0 at the start of `out` (only rows [y0, y1) are touched)
+        base = out.ctypes.data - y0 * W * 4 * 4
+        pp = ctypes.byref(params)
+        n = y1 - y0
+        bands = min(n, (64 if progress else 8) * self.threads)
+        bounds = np.linspace(y0, y1, bands + 1).astype(np.int64)
+        ranges = [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
+        stats = [_CStats() for _ in ranges]
+
+        def one(i):
+            a, b = ranges[i]
+            self.lib.vdsl_render_rows_ex(pp, ptr, dsm_ptr, a, b, ctypes.c_void_p(base),
+                                         ctypes.byref(stats[i]))
+            if progress:
+                progress(b - a)
+        if self.threads == 1 or len(ranges) <= 1:
+            for i in range(len(ranges)):
+                one(i)
+        else:
+            with ThreadPoolExecutor(self.threads) as ex:
+                list(ex.map(one, range(len(ranges))))
+        del keep
+        return stats
+
+    def _render(self, params, ndsm, scene_data, progress=None):
+        stats = RenderStats()
         t0 = time.perf_counter()
-        dsm_ptr = None
+        dsm, dsm_ptr = None, None
         if ndsm:
             dsm, sts = self.build_dsm(params, ndsm, scene_data)
             for st in sts:
@@ -488,16 +519,9 @@ class CScene(_Scene):
             dsm_ptr = dsm.ctypes.data
         t1 = time.perf_counter()
         rgba = np.zeros((params.height, params.width, 4), dtype=np.float32)
-        pp = ctypes.byref(params)
-        sts = self._parallel(
-            lambda a, b, st: self.lib.vdsl_render_rows_ex(pp, ptr, dsm_ptr, a, b,
-                                                          rgba.ctypes.data, ctypes.byref(st)),
-            params.height, min(params.height, 8 * self.threads))
-        t2 = time.perf_counter()
-        for st in sts:
+        for st in self.march_rows(params, scene_data, dsm_ptr, 0, params.height, rgba, progress):
             stats.merge(st)
-        stats.dsm_seconds, stats.render_seconds = t1 - t0, t2 - t1
-        del keep
+        stats.dsm_seconds, stats.render_seconds = t1 - t0, time.perf_counter() - t1
         return rgba, stats
 
 
@@ -525,7 +549,7 @@ class CLScene(_Scene):
         self._render_k = self.program.vdsl_render_kernel
         self._dsm_k = self.program.vdsl_dsm_kernel
 
-    def _render(self, params, ndsm, scene_data):
+    def _render(self, params, ndsm, scene_data, progress=None):
         import pyopencl as cl
         mf = cl.mem_flags
         stats = RenderStats()
