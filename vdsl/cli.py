@@ -163,6 +163,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--height", type=int)
     r.add_argument("--preview", help="also write a tone-mapped PNG here")
     r.add_argument("--stats", action="store_true", help="print the time of each phase")
+    r.add_argument("--quality", choices=["draft", "preview", "final"], default=None,
+                   help="preset (docs/accuracy.md): scales the script's step and DSM voxel, "
+                        "sets transmittance, jitter and threshold")
     r.add_argument("--threads", type=int, default=0,
                    help="CPU threads (default: all cores; 1 per task on a cluster)")
     r.add_argument("--frames", type=_frames_arg, metavar="SPEC",

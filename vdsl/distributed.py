@@ -183,6 +183,7 @@ class Job:
     precision: str | None = None
     threads: int = 1
     run_id: str = ""
+    quality: str | None = None      # a preset of vdsl/quality.py, applied after loading
 
     @property
     def source_hash(self) -> str:
@@ -198,7 +199,7 @@ def cached_program(job: Job, params: dict):
     compiled once; least recently used entries beyond _CACHE_MAX are dropped."""
     from .program import loads
     from .renderer import _scenes, compile_scene
-    key = (job.source_hash, _params_key(params), job.backend)
+    key = (job.source_hash, _params_key(params), job.backend, job.quality)
     prog = _PROGRAMS.get(key)
     if prog is not None:
         _STATS["hits"] += 1
@@ -206,6 +207,9 @@ def cached_program(job: Job, params: dict):
         return prog
     _STATS["misses"] += 1
     prog = loads(job.source, name=job.name, **params)
+    if job.quality is not None:
+        from .quality import apply_quality
+        prog = apply_quality(prog, job.quality)
     precision = job.precision or prog.checked.render.precision or "float32"
     compile_scene(prog, job.backend, precision, job.threads)
     _PROGRAMS[key] = prog
@@ -217,7 +221,10 @@ def cached_program(job: Job, params: dict):
 
 
 def _remember(job: Job, params: dict, prog) -> None:
-    key = (job.source_hash, _params_key(params), job.backend)
+    key = (job.source_hash, _params_key(params), job.backend, job.quality)
+    if job.quality is not None:
+        from .quality import apply_quality
+        prog = apply_quality(prog, job.quality)
     if key not in _PROGRAMS:
         _PROGRAMS[key] = prog
 
@@ -546,7 +553,8 @@ def render_sequence(path_or_text, frames, output_pattern, *, params: dict | Call
                     precision: str | None = None, tiles=None, workers: int | None = None,
                     scheduler: str | None = None, client=None, retries: int = 3,
                     threads: int | None = None, progress: bool | None = None,
-                    hook: Callable | None = None, connect_timeout: float = 10) -> SequenceResult:
+                    hook: Callable | None = None, connect_timeout: float = 10,
+                    quality: str | None = None) -> SequenceResult:
     """Render `frames` of a script to `output_pattern` (#### or %04d: the frame number).
 
     path_or_text: a .vol path or the script's text. frames: '1-240', '1-10:2', '5', or ints.
@@ -579,7 +587,7 @@ def render_sequence(path_or_text, frames, output_pattern, *, params: dict | Call
     in_process = client is None and scheduler is None and workers == 1
     run_id = uuid.uuid4().hex[:12]
     job = Job(text, name, backend, width, height, precision,
-              int(threads or ((os.cpu_count() or 1) if in_process else 1)), run_id)
+              int(threads or ((os.cpu_count() or 1) if in_process else 1)), run_id, quality)
     if in_process:        # the client's check of frame 1 is also its first task's program
         _remember(job, _frame_params(per_frame[frames[0]], frames[0]), probe)
     bar = _Progress(len(frames), progress)
@@ -667,7 +675,8 @@ def render_cli(args) -> int:
                               backend=args.backend, width=args.width, height=args.height,
                               tiles=args.tiles, workers=args.workers, scheduler=args.scheduler,
                               retries=args.retries, threads=args.threads or None,
-                              progress=False if args.no_progress else None)
+                              progress=False if args.no_progress else None,
+                              quality=getattr(args, "quality", None))
     except SchedulerUnreachable as exc:
         print(f"vdslc: usage error: {exc}", file=sys.stderr)
         return 2

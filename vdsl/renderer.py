@@ -128,7 +128,10 @@ class _progress_bar:
 
 def render(prog, backend: str = "c", width: int | None = None, height: int | None = None,
            precision: str | None = None, threads: int | None = None, timings: Timings | None = None,
-           progress: bool | None = None):
+           progress: bool | None = None, quality: str | None = None):
+    if quality is not None:
+        from .quality import apply_quality
+        prog = apply_quality(prog, quality)   # a new Program (and cache key) with the preset's settings
     timings = timings or Timings()
     precision = precision or prog.checked.render.precision or "float32"
     t0 = time.perf_counter()
@@ -144,7 +147,7 @@ def render(prog, backend: str = "c", width: int | None = None, height: int | Non
     timings.add("march", st.render_seconds)
     img.metadata.update({"vdsl.source": prog.filename, "vdsl.backend": backend,
                          "vdsl.precision": precision, "vdsl.kappa": str(settings.kappa),
-                         "vdsl.step": str(settings.step)})
+                         "vdsl.step": str(settings.step), "vdsl.quality": quality or "script"})
     img.nan_report = None
     if st.nan_count:
         img.nan_report = (f"{st.nan_count} density evaluations gave NaN and were read as 0; "
@@ -159,7 +162,7 @@ def render_cli(args) -> int:
     prog = load(args.file, **_defines(args.define))
     timings = Timings()
     img = render(prog, backend=args.backend, width=args.width, height=args.height,
-                 threads=args.threads or None, timings=timings)
+                 threads=args.threads or None, timings=timings, quality=getattr(args, "quality", None))
     t = time.perf_counter()
     img.write(args.output)
     if args.preview:
@@ -177,7 +180,7 @@ def render_cli(args) -> int:
 # ------------------------------------------------------------------------------------------
 def render_region(prog, y0: int, y1: int, x0: int = 0, x1: int | None = None,
                   backend: str = "c", width: int | None = None, height: int | None = None,
-                  precision: str | None = None, threads: int | None = None):
+                  precision: str | None = None, threads: int | None = None, quality: str | None = None):
     """Render the rectangle rows [y0, y1) x columns [x0, x1) of the frame `render(prog, ...)`
     would give, as an Image of shape (y1 - y0, x1 - x0, 4).
 
@@ -186,6 +189,9 @@ def render_region(prog, y0: int, y1: int, x0: int = 0, x1: int | None = None,
     marcher, and the DSMs are rebuilt in full (each vertex is computed independently). The C
     marcher renders whole rows (vdsl_render_rows_ex), so a rectangle renders its rows and
     keeps its columns; the OpenCL scene renders the whole frame and crops."""
+    if quality is not None:
+        from .quality import apply_quality
+        prog = apply_quality(prog, quality)
     precision = precision or prog.checked.render.precision or "float32"
     camera, vols, lights, settings = scene_objects(prog, width, height)
     W, H = settings.width, settings.height
