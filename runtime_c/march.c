@@ -702,6 +702,17 @@ void vdsl_dsm_build(const vdsl_render_params *p, const void *scene, int32_t ligh
     vdsl_flush(&acc, stats);
 }
 
+void vdsl_dsm_build_list(const vdsl_render_params *p, const void *scene, int32_t light,
+                         int64_t n, const int64_t *vertices, float *dsm, vdsl_render_stats *stats) {
+    if (vdsl_check_params(p) != 0 || light < 0 || light >= p->num_lights) return;
+    VDSL_SCENE_DATA_T sc = (VDSL_SCENE_DATA_T)scene;
+    vdsl_acc acc;
+    vdsl_acc_init(&acc);
+    for (int64_t q = 0; q < n; ++q)
+        dsm[p->dsm_offset[light] + vertices[q]] = vdsl_dsm_vertex(p, sc, light, vertices[q], &acc);
+    vdsl_flush(&acc, stats);
+}
+
 int32_t vdsl_test_ray_box(const float lo[3], const float hi[3], const float o[3],
                           const float d[3], float t[2]) {
     vdsl_real oo[3], dd[3], a, b;

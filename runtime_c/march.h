@@ -197,6 +197,10 @@ void vdsl_render_rows(const vdsl_render_params *p, int32_t y0, int32_t y1, float
    dsm + dsm_offset[light].  Thread-safe for disjoint ranges. */
 void vdsl_dsm_build(const vdsl_render_params *p, const void *scene, int32_t light,
                     int64_t i0, int64_t i1, float *dsm, vdsl_render_stats *stats);
+/* The same for the listed vertices only (the others are left as they are: the caller knows
+   they are never looked up, e.g. where the density is zero around them). */
+void vdsl_dsm_build_list(const vdsl_render_params *p, const void *scene, int32_t light,
+                         int64_t n, const int64_t *vertices, float *dsm, vdsl_render_stats *stats);
 /* Test helpers (used by tests/runtime): */
 int32_t vdsl_test_ray_box(const float lo[3], const float hi[3], const float o[3],
                           const float d[3], float t[2]);

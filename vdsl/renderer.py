@@ -72,7 +72,7 @@ def scene_objects(prog, width=None, height=None):
                       aspect=cam.aspect if (width is None and height is None) else None,
                       near=cam.near, far=cam.far)
     settings = M.RenderSettings(width=w, height=h, step=r.step, kappa=r.kappa,
-                                threshold=r.threshold, phase=phase,
+                                threshold=r.threshold, phase=phase, shadow_step=r.shadow_step,
                                 frame=int(prog.params.get("frame", 0)))
     return camera, vols, lights, settings
 
@@ -98,6 +98,65 @@ def compile_scene(prog, backend: str = "c", precision: str = "float32", threads:
         raise ValueError(f"unknown render backend {backend!r}; choose c, opencl or llvm")
     _scenes[key] = (scene, eff)
     return scene, eff
+
+
+DSM_BLOCK = 8
+
+
+def dsm_vertices_needed(prog, vols, params) -> dict:
+    """Per DSM light, the vertices a lookup can reach: those of 8³-vertex blocks where interval
+    analysis of some volume's density (inside its box) allows a positive value, dilated by one
+    block. A DSM is looked up only where density is positive, and trilinear lookups there read
+    the vertices of the cell, so the other vertices are never read and are not built."""
+    import itertools
+
+    from .ir.evaluate import interval
+    dens = [d.s for d, _, _ in lower_volumes(prog)]
+    out = {}
+    for l in range(params.num_lights):
+        if params.light_shadow[l] != M.SHADOW["dsm"] or params.dsm_dims[l][0] == 0:
+            continue
+        lo = np.array(params.dsm_lo[l][:3], float)
+        h = float(params.dsm_voxel[l])
+        dims = np.array(params.dsm_dims[l][:3], np.int64)
+        nb = -(-dims // DSM_BLOCK)
+        b = np.stack(np.meshgrid(*[np.arange(n) for n in nb], indexing="ij"), -1).reshape(-1, 3)
+        blo = lo + (b * DSM_BLOCK - 1) * h
+        bhi = lo + (b * DSM_BLOCK + DSM_BLOCK) * h
+        keep = np.zeros(len(b), bool)
+        for node, v in zip(dens, vols):
+            vlo, vhi = np.maximum(blo, v.lo), np.minimum(bhi, v.hi)
+            overlap = np.all(vlo <= vhi, axis=1)
+            if not overlap.any():
+                continue
+            (_, ihi), = interval([node], vlo[overlap], vhi[overlap])
+            keep[np.flatnonzero(overlap)[ihi > 0]] = True
+        grid = keep.reshape(nb)
+        dil = grid.copy()
+        for d in itertools.product((-1, 0, 1), repeat=3):
+            dil |= np.roll(grid, d, axis=(0, 1, 2)) & _inside_after_roll(grid.shape, d)
+        blocks = np.argwhere(dil)
+        if len(blocks) == dil.size:
+            continue   # everything is needed: build it all
+        offs = np.stack(np.meshgrid(*[np.arange(DSM_BLOCK)] * 3, indexing="ij"), -1).reshape(-1, 3)
+        vert = (blocks[:, None, :] * DSM_BLOCK + offs[None]).reshape(-1, 3)
+        vert = vert[np.all(vert < dims, axis=1)]
+        out[l] = (vert[:, 2] * dims[1] + vert[:, 1]) * dims[0] + vert[:, 0]
+    return out
+
+
+def _inside_after_roll(shape, d):
+    """Mask of cells whose value np.roll(…, d) brought from inside (no wrap-around)."""
+    m = np.ones(shape, bool)
+    for axis, s in enumerate(d):
+        idx = [slice(None)] * 3
+        if s > 0:
+            idx[axis] = slice(0, s)
+            m[tuple(idx)] = False
+        elif s < 0:
+            idx[axis] = slice(s, None)
+            m[tuple(idx)] = False
+    return m
 
 
 class _progress_bar:
@@ -141,7 +200,7 @@ def render(prog, backend: str = "c", width: int | None = None, height: int | Non
     data = getattr(scene, "scene_data", None)
     with _progress_bar(settings.height, progress) as bar:
         img = scene.render(camera, vols, lights, settings, scene_data=data, report=False,
-                           progress=bar)
+                           progress=bar, dsm_needed=lambda p: dsm_vertices_needed(prog, vols, p))
     st = img.stats
     timings.add("dsm", st.dsm_seconds)
     timings.add("march", st.render_seconds)

@@ -410,7 +410,7 @@ class _Check:
     def _render(self, b) -> RenderSettings:
         v, spans, ok = self._settings(b)
         d = RenderSettings()
-        get = {k: (val if val is not None or k == "precision" else getattr(d, k))
+        get = {k: (val if val is not None or k in ("precision", "shadow_step") else getattr(d, k))
                for k, val in v.items()}
         return RenderSettings(span=b.span, spans=spans, **get)
 

@@ -47,6 +47,8 @@ SETTINGS: dict[str, tuple[P, ...]] = {
         P("jitter", "bool", False, doc="randomise the first sample along each ray"),
         P("threshold", "number", 1e-4, Range(0, 1, False, True),
           doc="stop a ray when its transmittance falls below this"),
+        P("shadow_step", "number", OPTIONAL, gt(0),
+          doc="step of shadow marches and DSM builds (eq. 3.5); default: step"),
         P("precision", "precision", OPTIONAL, doc="float32 | float64; the backend's default if absent"),
     ),
 }
@@ -97,6 +99,7 @@ class RenderSettings:
     transmittance: V.Transmittance = V.Transmittance("constant")
     jitter: bool = False
     threshold: float = 1e-4
+    shadow_step: float | None = None
     precision: str | None = None
     span: Span = NOWHERE
     spans: dict[str, Span] = field(default_factory=dict, compare=False)

@@ -194,6 +194,9 @@ def _setup_c(lib):
     lib.vdsl_dsm_build.argtypes = [P, ctypes.c_void_p, ctypes.c_int32, ctypes.c_int64,
                                    ctypes.c_int64, ctypes.c_void_p, S]
     lib.vdsl_dsm_build.restype = None
+    lib.vdsl_dsm_build_list.argtypes = [P, ctypes.c_void_p, ctypes.c_int32, ctypes.c_int64,
+                                        ctypes.c_void_p, ctypes.c_void_p, S]
+    lib.vdsl_dsm_build_list.restype = None
     lib.vdsl_test_ray_box.argtypes = [fp, fp, fp, fp, fp]
     lib.vdsl_test_ray_box.restype = ctypes.c_int32
     lib.vdsl_test_segments.argtypes = [P, fp, fp, ctypes.c_float, ctypes.c_float, fp, ctypes.c_int32]
@@ -416,13 +419,15 @@ class _Scene:
 
     def render(self, camera: Camera, volumes: Sequence[Volume], lights: Sequence[Light] = (),
                settings: RenderSettings | None = None, scene_data: np.ndarray | None = None,
-               report: bool = True, progress=None):
-        """progress: None, or a callable(rows_done) called as bands of rows finish (C only)."""
+               report: bool = True, progress=None, dsm_needed=None):
+        """progress: None, or a callable(rows_done) called as bands of rows finish (C only).
+        dsm_needed: None, or a callable(params) -> {light: vertex indices} (C only)."""
         from ..image import Image
         settings = settings or RenderSettings()
         self._check(volumes, lights)
         params, ndsm = make_params(camera, volumes, lights, settings)
-        rgba, stats = self._render(params, ndsm, scene_data, progress)
+        needed = dsm_needed(params) if (dsm_needed and ndsm) else None
+        rgba, stats = self._render(params, ndsm, scene_data, progress, needed)
         if report:
             _report(stats)
         img = Image(rgba, _metadata(camera, volumes, lights, settings, self.backend, stats))
@@ -461,13 +466,23 @@ class CScene(_Scene):
                             zip(ranges, stats)))
         return stats
 
-    def build_dsm(self, params: RenderParams, ndsm: int, scene_data=None) -> np.ndarray:
+    def build_dsm(self, params: RenderParams, ndsm: int, scene_data=None,
+                  needed: dict | None = None) -> np.ndarray:
+        """The DSMs of every DSM light. needed: {light: int64 vertex indices} to build only
+        those (the rest stay 0, for vertices no lookup can reach)."""
         dsm = np.zeros(max(ndsm, 1), dtype=np.float32)
         keep, ptr = self._data_ptr(scene_data)
         pp = ctypes.byref(params)
         out = []
         for l in range(params.num_lights):
             if params.light_shadow[l] != SHADOW["dsm"] or params.dsm_dims[l][0] == 0:
+                continue
+            if needed is not None and l in needed:
+                idx = np.ascontiguousarray(needed[l], dtype=np.int64)
+                out += self._parallel(
+                    lambda a, b, st, l=l: self.lib.vdsl_dsm_build_list(
+                        pp, ptr, l, b - a, idx.ctypes.data + 8 * a, dsm.ctypes.data, ctypes.byref(st)),
+                    len(idx), min(max(len(idx), 1), 8 * self.threads))
                 continue
             nvox = int(np.prod(list(params.dsm_dims[l])[:3]))
             out += self._parallel(
@@ -508,12 +523,12 @@ class CScene(_Scene):
         del keep
         return stats
 
-    def _render(self, params, ndsm, scene_data, progress=None):
+    def _render(self, params, ndsm, scene_data, progress=None, needed=None):
         stats = RenderStats()
         t0 = time.perf_counter()
         dsm, dsm_ptr = None, None
         if ndsm:
-            dsm, sts = self.build_dsm(params, ndsm, scene_data)
+            dsm, sts = self.build_dsm(params, ndsm, scene_data, needed)
             for st in sts:
                 stats.merge(st)
             dsm_ptr = dsm.ctypes.data
@@ -549,7 +564,7 @@ class CLScene(_Scene):
         self._render_k = self.program.vdsl_render_kernel
         self._dsm_k = self.program.vdsl_dsm_kernel
 
-    def _render(self, params, ndsm, scene_data, progress=None):
+    def _render(self, params, ndsm, scene_data, progress=None, needed=None):
         import pyopencl as cl
         mf = cl.mem_flags
         stats = RenderStats()
