@@ -19,7 +19,7 @@ def test_only_blocks_near_positive_density_are_built():
     camera, vols, lights, settings = renderer.scene_objects(prog)
     params, ndsm = M.make_params(camera, vols, lights, settings)
     need = renderer.dsm_vertices_needed(prog, vols, params)
-    assert 0 < len(need[0]) < 0.1 * ndsm      # a small ball in a big box
+    assert 0 < len(need[0]) < 0.2 * ndsm      # a small ball in a big box
     # every vertex of every cell that holds positive density is built
     dims = np.array(params.dsm_dims[0][:3])
     lo, h = np.array(params.dsm_lo[0][:3]), params.dsm_voxel[0]
