@@ -61,7 +61,7 @@ def cmd_emit(args) -> int:
     if args.output:
         from .fileio import atomic_write_text
         atomic_write_text(args.output, text)
-        if args.target == "c":
+        if args.target == "c" and (args.field or not getattr(prog.checked, "volumes", None)):
             hdr = os.path.splitext(args.output)[0] + ".h"
             atomic_write_text(hdr, prog.emit("h", field=args.field, precision=args.precision))
     else:

@@ -122,6 +122,8 @@ class Program:
     def emit(self, target: str = "c", field: str | None = None, precision: str = "float32") -> str:
         from .codegen.emit import emit_header, emit_source
         from .codegen.llvm import emit_llvm
+        if field is None and getattr(self.checked, "volumes", None):
+            return self.emit_scene(target, precision)
         names = [field] if field else list(self.checked.decls)
         firs = [self.ir(n) for n in names]
         if target == "c":
@@ -131,6 +133,27 @@ class Program:
         if target == "opencl":
             return emit_source(firs, "opencl", precision, banner=self.filename)
         if target == "llvm":
+            return emit_llvm(firs, precision)
+        raise ValueError(f"unknown target {target!r}; choose c, opencl or llvm")
+
+
+    def emit_scene(self, target: str = "c", precision: str = "float32") -> str:
+        """The scene's kernels: the prelude the marcher (runtime_c/march.c) is compiled with, for
+        C and OpenCL; for LLVM, the volumes' density/colour/emission entries."""
+        from .scene_codegen import lower_volumes, prelude
+        if target in ("c", "opencl"):
+            text, _ = prelude(self, target, precision)
+            main = '#include "march.c"' if target == "c" else '#include "march.cl"'
+            return (text + f"\n/* Compile with -I runtime_c{' -I kernels' if target == 'opencl' else ''}: */\n"
+                    f"{main}\n")
+        if target == "llvm":
+            from .codegen.llvm import emit_llvm
+            firs = []
+            for i, (d, c, e) in enumerate(lower_volumes(self)):
+                firs.append(FieldIR(f"vol{i}_density", "scalar", d.comps, None))
+                firs.append(FieldIR(f"vol{i}_color", "color", c.comps, None))
+                if e is not None:
+                    firs.append(FieldIR(f"vol{i}_emission", "color", e.comps, None))
             return emit_llvm(firs, precision)
         raise ValueError(f"unknown target {target!r}; choose c, opencl or llvm")
 

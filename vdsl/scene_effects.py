@@ -63,7 +63,8 @@ def derive(program, lowered_volumes) -> Effects:
     scatter = nl > 0
     items.append(Effect("scattering", "yes" if scatter else "no",
                         "lights illuminate the scattering colour c^S" if scatter
-                        else "without lights only emission is seen"))
+                        else "without lights only emission is seen",
+                        c.lights[0].span if nl else NOWHERE))
     shadows = tuple(l.shadow.kind for l in c.lights)
     for l in c.lights:
         items.append(Effect(f"shadow[{l.name}]", l.shadow.kind,

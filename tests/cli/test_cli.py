@@ -66,12 +66,25 @@ def test_define_overrides_a_param_and_bad_overrides_are_errors():
 @pytest.mark.parametrize("target", ["c", "opencl", "llvm"])
 def test_emit_each_target(target, tmp_path):
     out = tmp_path / f"f.{target}"
-    r = run("emit", SPHERE, "--target", target, "-o", str(out))
+    r = run("emit", SPHERE, "--target", target, "--field", "ball", "-o", str(out))
     assert r.returncode == 0
     text = out.read_text()
     assert "vdsl_ball" in text
     if target == "c":
         assert (tmp_path / "f.h").read_text().count("void vdsl_ball_grad(") == 1
+
+
+@pytest.mark.parametrize("target", ["c", "opencl", "llvm"])
+def test_emit_without_field_gives_the_scene_kernels(target, tmp_path):
+    out = tmp_path / f"scene.{target}"
+    assert run("emit", SPHERE, "--target", target, "-o", str(out)).returncode == 0
+    text = out.read_text()
+    assert ("vdsl_vol0_density" in text) and ("vdsl_ball_grad" not in text)
+    if target == "c":   # the prelude and the marcher make one translation unit
+        obj = tmp_path / "scene.o"
+        cc = subprocess.run(["cc", "-std=c99", "-c", "-x", "c", str(out), "-I", str(ROOT / "runtime_c"),
+                             "-o", str(obj)], capture_output=True, text=True)
+        assert cc.returncode == 0, cc.stderr[-2000:]
 
 
 def test_emit_stats_counts_nodes():
