@@ -293,16 +293,6 @@ def _tmp_name(path: Path, run_id: str) -> Path:
     return path.with_name(f".{path.name}.vdsl-{run_id}-{uuid.uuid4().hex[:12]}{path.suffix}")
 
 
-def _umask() -> int:
-    try:                                  # read it without changing it (threads may be writing)
-        for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith("Umask:"):
-                return int(line.split()[1], 8)
-    except (OSError, ValueError, IndexError):
-        pass
-    return 0o022
-
-
 def write_frame(img, path, run_id: str, frame: int, hook: Callable | None = None) -> dict:
     """Write the frame once: temporary sibling (named after the run), then os.replace.
     Returns {'written': bool, 'reused': bool}: reused when this run's file is already there
@@ -313,8 +303,7 @@ def write_frame(img, path, run_id: str, frame: int, hook: Callable | None = None
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = _tmp_name(path, run_id)
     try:
-        img.write(tmp)
-        os.chmod(tmp, 0o666 & ~_umask())     # mkstemp makes 0600; outputs get the umask's mode
+        img.write(tmp)                        # itself atomic, with the umask's permissions
         if hook is not None:
             hook("tmp-written", frame, str(tmp))
         os.replace(tmp, path)

@@ -9,6 +9,7 @@ derivative is the finite-difference gradient of order fd_order. Grids are cached
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 
@@ -21,6 +22,7 @@ from .ir.node import VARS
 from .ir.simplify import simplify
 
 _cache: dict[tuple, int] = {}
+STAMP_SECONDS = [0.0]   # time spent stamping in this process (vdslc render --stats: "stamp")
 BLEND_NAMES = {"add": "add", "replace": "replace", "max": "max", "min": "min", "alpha": "alpha"}
 
 
@@ -60,8 +62,10 @@ def _stamp_component(node, spec, lo, hi, blend, kind_label):
             tally["decided"] += 1
         return float(ilo[0]), float(ihi[0])
 
+    t0 = time.perf_counter()
     grid.stamp(exe.address("vdsl_stamp"), (lo, hi), blend=BLEND_NAMES[blend.mode],
                alpha=blend.alpha if blend.alpha is not None else 0.5, interval=bounds_over)
+    STAMP_SECONDS[0] += time.perf_counter() - t0
     grid._exe = exe  # keep the stamped code alive with the grid
     data = grid.data
     vlo = float(min(0.0, data.min())) if data.size else 0.0

@@ -193,10 +193,13 @@ def render(prog, backend: str = "c", width: int | None = None, height: int | Non
         prog = apply_quality(prog, quality)   # a new Program (and cache key) with the preset's settings
     timings = timings or Timings()
     precision = precision or prog.checked.render.precision or "float32"
-    t0 = time.perf_counter()
+    from .grids import STAMP_SECONDS
+    t0, s0 = time.perf_counter(), STAMP_SECONDS[0]
     camera, vols, lights, settings = scene_objects(prog, width, height)
     scene, eff = compile_scene(prog, backend, precision, threads)
-    timings.add("compile", time.perf_counter() - t0)
+    stamped = STAMP_SECONDS[0] - s0     # stamping happens while the scene's fields are lowered
+    timings.add("compile", time.perf_counter() - t0 - stamped)
+    timings.add("stamp", stamped)
     data = getattr(scene, "scene_data", None)
     with _progress_bar(settings.height, progress) as bar:
         img = scene.render(camera, vols, lights, settings, scene_data=data, report=False,

@@ -119,3 +119,11 @@ def test_mutated_examples_never_escape_as_tracebacks(tmp_path, capsys):
         err = capsys.readouterr().err
         assert code in (0, 1), err
         assert "internal error" not in err and "Traceback" not in err
+
+
+def test_render_stats_lists_every_phase(tmp_path):
+    r = run("render", str(ROOT / "examples" / "stamped.vol"), "-o", str(tmp_path / "s.exr"),
+            "--width", "16", "--height", "12", "--stats")
+    assert r.returncode == 0, r.stderr
+    phases = [line.split()[0] for line in r.stderr.splitlines() if line.strip()]
+    assert phases == ["compile", "stamp", "dsm", "march", "write", "total"]
