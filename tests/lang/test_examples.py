@@ -12,7 +12,7 @@ EXAMPLES = sorted((Path(__file__).parent.parent.parent / "examples").glob("**/*.
 @pytest.mark.parametrize("path", EXAMPLES, ids=[p.name for p in EXAMPLES])
 def test_example_checks(path):
     c = check(parse(path.read_text(), str(path)))
-    assert c.kinds
+    assert c.kinds or c.volumes   # declarations, or a scene written inline
 
 
 def test_pyro_kinds():
