@@ -50,6 +50,15 @@ typedef {real} vdsl_real;
 #ifndef VDSL_INLINE
 #define VDSL_INLINE static inline
 #endif
+#ifndef VDSL_FIELD_INLINE
+/* the field body must be inlined into the batch loop to vectorise; gcc declines to inline a
+   very long function even when it is called once, so insist */
+#if defined(__GNUC__) || defined(__clang__)
+#define VDSL_FIELD_INLINE static inline __attribute__((always_inline))
+#else
+#define VDSL_FIELD_INLINE static inline
+#endif
+#endif
 #ifndef VDSL_SIMD
 #ifdef VDSL_USE_OMP_SIMD
 #define VDSL_SIMD _Pragma("omp simd")
@@ -68,6 +77,9 @@ _CL_PRELUDE = """{ext}typedef {real} vdsl_real;
 #ifndef VDSL_INLINE
 #define VDSL_INLINE static inline
 #endif
+#ifndef VDSL_FIELD_INLINE
+#define VDSL_FIELD_INLINE static inline __attribute__((always_inline))
+#endif
 #ifndef VDSL_PLATFORM_H
 typedef uint uint32_t;
 typedef int int32_t;
@@ -81,7 +93,7 @@ C = Dialect(
     name="c",
     prelude=lambda p: _C_PRELUDE.format(real=_REAL[p]),
     math=_c_math,
-    point_qualifier="VDSL_INLINE",
+    point_qualifier="VDSL_FIELD_INLINE",
     # the body is inlined once, into the batch loop (so it vectorises); point and grid entries
     # go through the batch entry
     public="""void {fn}(vdsl_real x, vdsl_real y, vdsl_real z, vdsl_real *out) {{
@@ -118,7 +130,7 @@ OPENCL = Dialect(
     prelude=lambda p: _CL_PRELUDE.format(
         real=_REAL[p], ext="#pragma OPENCL EXTENSION cl_khr_fp64 : enable\n" if p == "float64" else ""),
     math=_cl_math,
-    point_qualifier="VDSL_INLINE",
+    point_qualifier="VDSL_FIELD_INLINE",
     public="""VDSL_INLINE void {fn}(vdsl_real x, vdsl_real y, vdsl_real z, vdsl_real *out) {{
   {fn}_eval(x, y, z, out);
 }}
