@@ -125,11 +125,11 @@ def bench_prospero(quick: bool, rows: list, notes: list) -> dict:
         t0 = time.perf_counter()
         try:
             f = prog.field("prospero", backend=be)
+            f(pts[:1024])  # compiles (entries compile on first use) and warms up
         except Exception as exc:  # report, keep going
             notes.append(f"{be}: failed to compile Prospero: {type(exc).__name__}: {str(exc)[:200]}")
             continue
         compile_s = time.perf_counter() - t0
-        f(pts[:1024])  # warm-up (OpenCL queues, page faults)
         t, v = _median_time(lambda: f(pts), 5)
         inside = v.reshape(n, n) > 0
         same = bool(np.array_equal(inside, mask.astype(bool)))
@@ -158,12 +158,12 @@ def bench_pyro(quick: bool, rows: list, notes: list) -> dict:
         t0 = time.perf_counter()
         try:
             f = prog.field("pyro", backend=be)
+            use = pts if be != "numpy" else pts[: npts // 20]
+            f(use[:1024]); f.grad(use[:1024])   # compiles both entries and warms up
         except Exception as exc:
             notes.append(f"{be}: failed to compile pyro: {type(exc).__name__}: {str(exc)[:200]}")
             continue
         compile_s = time.perf_counter() - t0
-        use = pts if be != "numpy" else pts[: npts // 20]
-        f(use[:1024]); f.grad(use[:1024])
         tv, _ = _median_time(lambda: f(use), 5 if be != "numpy" else 3)
         tg, _ = _median_time(lambda: f.grad(use), 5 if be != "numpy" else 3)
         r = {"backend": be, "compile_s": compile_s, "value_pps": len(use) / tv, "grad_pps": len(use) / tg,
@@ -190,12 +190,11 @@ def to_markdown(mach: dict, pro: dict, pyro: dict, notes: list) -> str:
          f"### Prospero, {n}×{n}", "",
          f"The image of /work/shared/data/prospero/prospero.vm over x, y in [-1, 1], z = 0; "
          f"{ops} SSA instructions after vdsl's simplifier. Frame = one batch call over the "
-         f"{n * n:,} float32 points (compile time not included); medians of 5.", "",
+         f"{n * n:,} float32 points; compile time (cold build cache) apart; medians of 5.", "",
          f"Arithmetic limit = ops × pixels ÷ (cores × SIMD lanes × clock) = {ops} × {n * n:,} ÷ "
          f"({cores} × {lanes} × {ghz:.2f}e9) = **{limit * 1e3:.1f} ms** "
          f"(one float32 vector operation per core per cycle, every SSA instruction counted as one "
-         f"operation; the brute-force LLVM and C entries are single-threaded loops, so against "
-         f"them the bound is really {cores}× lower than what they can reach).", "",
+         f"operation; the brute-force LLVM and C batch entries run on all {cores} cores).", "",
          "| evaluator | compile s | frame ms | × NumPy | ÷ arithmetic limit | inside pixels | mask = tiles |",
          "|---|---:|---:|---:|---:|---:|---|"]
     np_s = pro["numpy_s"]
@@ -262,11 +261,12 @@ def to_markdown(mach: dict, pro: dict, pyro: dict, notes: list) -> str:
           "rounding is monotone, so the float32 interval bounds contain every float32 pointwise "
           "value; a branch is pruned only where every pixel takes it; the leaves run the same IEEE "
           "operations as the backends, so the values (not just the mask) are bit-identical.",
-          "- **LLVM**: brute force over all pixels (one JIT-compiled loop, single-threaded), the "
+          "- **LLVM**: brute force over all pixels (the JIT-compiled batch loop on both cores), the "
           "reference and the fallback of `render_mask` for fields the tape VM cannot read. LLVM "
           "does *not* JIT-compile the pruned tapes: they are interpreted by the C tape VM (a "
           "per-tile JIT would cost more to compile than the tile takes to interpret).",
-          "- **C**: brute force, the generated C99 compiled by cc, single-threaded loop.",
+          "- **C**: brute force, the generated C99 compiled by cc (the field body forced inline "
+          "into the `omp simd` batch loop), on both cores.",
           "- **OpenCL**: brute force, one work-item per point, on PoCL's CPU device (all cores).",
           ""]
     if "opencl" in pro["backends"]:
@@ -290,6 +290,10 @@ def write_section(path: Path, text: str) -> None:
 
 def main(quick: bool = False, out_dir=None, docs=None):
     """Run the benchmark; write fields_bench.csv / .md to out_dir (if given); print the table."""
+    import os
+    import tempfile
+    # compile times are cold: a fresh build cache for this run
+    os.environ["VDSL_CACHE_DIR"] = tempfile.mkdtemp(prefix="vdsl-bench-cache-")
     rows: list = []
     notes: list = []
     mach = machine()

@@ -9,6 +9,7 @@ from __future__ import annotations
 import ctypes
 import hashlib
 import os
+import platform
 import shutil
 import subprocess
 import tempfile
@@ -17,6 +18,10 @@ from pathlib import Path
 from ..errors import InternalError
 
 CFLAGS = ["-std=c99", "-fPIC", "-shared", "-fno-math-errno", "-march=native", "-fopenmp-simd", "-DVDSL_USE_OMP_SIMD"]
+if platform.machine() in ("x86_64", "AMD64"):
+    # gcc keeps to 256-bit vectors on AVX-512 machines unless asked; fields are pure
+    # arithmetic, so the wide registers win (Prospero: 1.3x)
+    CFLAGS.append("-mprefer-vector-width=512")
 # gcc's optimiser is superlinear on very long functions: a 7,500-operation field takes ~20 s at
 # -O2 and ~3 s at -O1 for ~15% slower code. Sources above this size build at -O1.
 LARGE_SOURCE = 400_000
