@@ -72,3 +72,10 @@ def test_hash_consing_makes_equal_structures_identical():
     assert B.const(0.0) is not B.const(-0.0)
     assert B.const(float("nan")) is B.const(float("nan"))
     assert make("hashgrad", (X, Y, Z), (1, 0)) is not make("hashgrad", (X, Y, Z), (1, 1))
+
+
+def test_every_language_form_has_a_lowering_rule():
+    """One signature (vdsl/lang/signatures.py) and one builder (vdsl/ir/library.py) per form."""
+    from vdsl.ir.library import BUILDERS
+    from vdsl.lang.signatures import FORMS
+    assert set(FORMS) == set(BUILDERS)
