@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import os
+from abc import ABC, abstractmethod
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -27,14 +28,15 @@ DTYPE = {"float32": np.float32, "float64": np.float64}
 PRECISIONS = tuple(DTYPE)
 
 
-class Executable:
+class Executable(ABC):
     """Compiled entries of one program: run(fn, points (N,3)) -> (N, k) array."""
 
     precision: str = "float32"
     ncomp: dict[str, int]
 
+    @abstractmethod
     def run(self, fn: str, points) -> np.ndarray:
-        raise NotImplementedError  # each backend's own class overrides this
+        """Evaluate entry `fn` at points (N, 3)."""
 
     def _points(self, points) -> np.ndarray:
         pts = np.ascontiguousarray(np.asarray(points, dtype=DTYPE[self.precision]).reshape(-1, 3))

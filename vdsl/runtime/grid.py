@@ -356,7 +356,8 @@ class Grid:
         """Central-difference gradient of order fd_order (eq. 4.28) of the interp-order gridded
         field: (n,3) for float grids, (n,3,channels) for float4."""
         if self.frustum is not None:
-            raise NotImplementedError("gradient of frustum grids")
+            raise ValueError("finite-difference gradients are defined for rectangular grids only "
+                             "(a frustum grid's cells are not axis-aligned in world space)")
         p = np.ascontiguousarray(np.asarray(points, dtype=self.dtype).reshape(-1, 3))
         out = np.empty((len(p), 3, self.channels), self.dtype)
         r = self._lib.vdsl_grid_gradient_many(self._live(), len(p), _ptr(p, self._R),
