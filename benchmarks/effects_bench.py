@@ -13,13 +13,16 @@ vdsl.render (C backend, 2 threads), medians over the rounds. The table goes to t
 from __future__ import annotations
 
 import argparse
-import os
 import re
 import statistics
-import subprocess
 import sys
 import time
 from pathlib import Path
+
+try:                      # imported as benchmarks.<name>, or run as a script from benchmarks/
+    from ._machine import describe
+except ImportError:
+    from _machine import describe
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
@@ -78,15 +81,7 @@ def scene_text(width, height, lights=(), fill=False, phase=None, transmittance=N
 
 
 def machine() -> str:
-    model = "unknown CPU"
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True, check=True).stdout
-        for line in out.splitlines():
-            if line.startswith("Model name:"):
-                model = line.split(":", 1)[1].strip()
-    except (OSError, subprocess.CalledProcessError):
-        pass
-    return f"{model}, {os.cpu_count()} CPUs (lscpu)"
+    return describe()
 
 
 def run(width: int, height: int, repeats: int):

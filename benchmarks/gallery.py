@@ -13,15 +13,17 @@ optional `plots` extra); without it they are skipped with a note.
 from __future__ import annotations
 
 import argparse
-import math
-import platform
 import statistics
-import subprocess
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
+
+try:                      # imported as benchmarks.<name>, or run as a script from benchmarks/
+    from ._machine import describe
+except ImportError:
+    from _machine import describe
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
@@ -66,16 +68,7 @@ FIGURES = {
 
 
 def machine() -> str:
-    model = platform.processor() or "unknown CPU"
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True, check=True).stdout
-        for line in out.splitlines():
-            if line.startswith("Model name:"):
-                model = line.split(":", 1)[1].strip()
-    except (OSError, subprocess.CalledProcessError):
-        pass
-    import os
-    return f"{model}, {os.cpu_count()} CPUs"
+    return describe()
 
 
 def settings_of(prog) -> dict:

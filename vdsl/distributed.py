@@ -300,19 +300,9 @@ def write_frame(img, path, run_id: str, frame: int, hook: Callable | None = None
     path = Path(path)
     if _written_by_run(path, run_id, frame):
         return {"written": False, "reused": True}
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = _tmp_name(path, run_id)
-    try:
-        img.write(tmp)                        # itself atomic, with the umask's permissions
-        if hook is not None:
-            hook("tmp-written", frame, str(tmp))
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    from .fileio import atomic_writer
+    atomic_writer(path, img.write, tmp=_tmp_name(path, run_id),   # a run-named temporary
+                  before_replace=(lambda t: hook("tmp-written", frame, str(t))) if hook else None)
     if hook is not None:
         hook("renamed", frame, str(path))
     return {"written": True, "reused": False}

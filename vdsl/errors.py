@@ -5,7 +5,7 @@ as `FILE:LINE:COL: error: MESSAGE`, then the source line and a caret under the c
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 
 @dataclass(frozen=True)

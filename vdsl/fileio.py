@@ -6,20 +6,24 @@ import tempfile
 from pathlib import Path
 
 
-def atomic_writer(path, write_fn) -> Path:
+def atomic_writer(path, write_fn, tmp=None, before_replace=None) -> Path:
     """write_fn(tmp_path) writes the whole file; it is then renamed to path.
 
     A reader never sees a half-written file, and a failed write leaves any previous file
-    untouched (the temporary is removed).
+    untouched (the temporary is removed). `tmp` names the temporary (default: a fresh
+    hidden sibling); `before_replace(tmp)` runs between the write and the rename.
     """
     path = Path(path)
     folder = path.parent if str(path.parent) else Path(".")
     folder.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=str(folder))
-    os.close(fd)
+    if tmp is None:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=str(folder))
+        os.close(fd)
     try:
         write_fn(tmp)
         os.chmod(tmp, 0o666 & ~_umask())   # mkstemp makes 0600; a new file honours the umask
+        if before_replace is not None:
+            before_replace(tmp)
         os.replace(tmp, path)
     except BaseException:
         try:

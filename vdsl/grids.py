@@ -11,8 +11,6 @@ from __future__ import annotations
 import math
 import time
 
-import numpy as np
-
 from .errors import NOWHERE, VolRenderError
 from .ir import build as B
 from .ir import gridref

@@ -32,7 +32,6 @@ def build_program(source: str, options: list[str] | None = None):
 
 class OpenCLExecutable(Executable):
     def __init__(self, fields: list[FieldIR], precision: str = "float32"):
-        import pyopencl as cl
         self.precision = precision
         try:
             self.source = emit_source(fields, "opencl", precision)

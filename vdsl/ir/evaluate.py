@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .node import Node, topo_order
+from .node import topo_order
 from .primitives import PRIMITIVES
 
 

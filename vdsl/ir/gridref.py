@@ -91,7 +91,6 @@ def llvm_call(cg, args, gid: int, which: str, extra: tuple):
     i32, i64 = ir.IntType(32), ir.IntType(64)
     fptr = f32.as_pointer()
     vptr = ir.IntType(8).as_pointer()
-    func = b.function
     with b.goto_entry_block():
         p = b.alloca(ir.ArrayType(f32, 3))
         out = b.alloca(ir.ArrayType(f32, 12))

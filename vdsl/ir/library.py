@@ -13,8 +13,8 @@ import numpy as np
 
 from . import build as B
 from .diff import gradient, jacobian
-from .fieldvalue import (POSITION, FieldValue, const_vec, mat_mat, mat_vec, outer, scalar,
-                         transpose, vcross, vdot, vector, vlen, vscale, vsub)
+from .fieldvalue import (FieldValue, const_vec, mat_mat, mat_vec, outer, scalar, transpose, vcross,
+                         vdot, vlen, vscale, vsub)
 from .node import VARS
 
 # ---- small helpers ----------------------------------------------------------------------------

@@ -50,10 +50,10 @@ import re
 import sys
 from contextlib import contextmanager
 
-from vdsl.errors import NOWHERE, Span, VolError, VolKindError, VolNameError, VolValueError, combine
+from vdsl.errors import Span, VolError, VolKindError, VolNameError, VolValueError, combine
 from vdsl.lang import ast
 from vdsl.lang import kinds as K
-from vdsl.lang.fold import BadConstant, NotConstant, fold
+from vdsl.lang.fold import BadConstant, NotConstant
 from vdsl.lang.infer import RESERVED, Bound, ExprChecker, suggest
 from vdsl.lang.scene import SETTINGS, Camera, Light, RenderSettings, Volume
 from vdsl.lang.signatures import OPTIONAL, REQUIRED
