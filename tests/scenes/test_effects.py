@@ -60,7 +60,7 @@ def functions(lines: list[str]) -> dict[str, list[str]]:
     out, cur, comment = {}, None, None
     for l in lines:
         if cur is None:
-            m = re.match(r"VDSL_INLINE .*?\b(vdsl_\w+)\(", l)
+            m = re.match(r"VDSL_(?:FIELD_)?INLINE .*?\b(vdsl_\w+)\(", l)
             if m:
                 cur = m.group(1)
                 out[cur] = ([comment] if comment else []) + [l]
@@ -143,7 +143,7 @@ def _body(fn_lines):
     """The statements of a generated *_eval function (no comment, signature, (void)s, brace)."""
     return [l.strip() for l in fn_lines[1:] if l.strip() and not l.startswith("/*")
             and not l.strip().startswith("(void)") and l.strip() != "}"
-            and not l.startswith("VDSL_INLINE")]
+            and not l.startswith(("VDSL_INLINE", "VDSL_FIELD_INLINE"))]
 
 
 def test_a_constant_colour_is_only_constant_stores():
