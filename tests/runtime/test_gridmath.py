@@ -101,7 +101,15 @@ def test_eq_4_27_literal_range_is_underdetermined():
     """Read literally ("k > 1"), eqs. 4.26/4.27 give N - 1 equations for N unknowns (k = 2..N-1
     plus 4.26); the consistent range is k = 1..N-1."""
     for N in range(2, 9):
-        assert 1 + len(range(2, N)) == N - 1
+        n = np.arange(1, N + 1, dtype=float)
+
+        def system(ks):
+            return np.array([n] + [n ** (2 * k + 1) for k in ks])   # eq. 4.26, then 4.27 rows
+
+        literal = system(range(2, N))        # "k > 1", up to the N - 1 the unknowns allow
+        consistent = system(range(1, N))
+        assert np.linalg.matrix_rank(literal) < N          # no unique solution
+        assert np.linalg.matrix_rank(consistent) == N      # one: the standard coefficients
 
 
 def test_committed_header_is_current():
