@@ -119,35 +119,28 @@ def phase_plots() -> list[tuple[str, str, str]] | str:
     theta = np.linspace(0.0, 180.0, 1441)
     theta[0] = 0.05                       # FF is infinite (integrably) at theta = 0
     cos_t = np.cos(np.radians(theta))
-    out = []
-    fig, ax = plt.subplots(figsize=(6, 4), dpi=100)
-    for g in (0.99, 0.5, -0.5, -0.99):
-        ax.semilogy(theta, M.phase("hg", cos_t, g), label=f"g = {g:g}")
-    ax.set_xlabel("scattering angle θ (degrees)")
-    ax.set_ylabel("P(cos θ)  (1/sr)")
-    ax.set_title("Henyey-Greenstein (eq. 3.8)")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    p = IMAGES / "fig_3_1_hg_phase.png"
-    fig.savefig(p)
-    plt.close(fig)
-    out.append(("fig. 3.1", "The Henyey Greenstein phase function for g = 0.99, 0.5, -0.5, -0.99.", p))
-    fig, ax = plt.subplots(figsize=(6, 4), dpi=100)
-    for mu in (3.5, 4.0, 4.5):
-        ax.semilogy(theta, M.phase("ff", cos_t, mu, 1.05), label=f"μ = {mu:g}, n = 1.05")
-    ax.set_xlabel("scattering angle θ (degrees)")
-    ax.set_ylabel("P(θ)  (1/sr)")
-    ax.set_title("Fournier-Forand (eqs. 3.9-3.12)")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    p = IMAGES / "fig_3_2_ff_phase.png"
-    fig.savefig(p)
-    plt.close(fig)
-    out.append(("fig. 3.2", "The Fournier-Forand phase function for mu = 3.5, 4, 4.5 (the seed's "
-                "0.35-0.5 is a typo, docs/marcher.md §6), n = 1.05; Petzold's data are not reproduced.", p))
-    return out
+    def plot(curves, ylabel, title, name):
+        fig, ax = plt.subplots(figsize=(6, 4), dpi=100)
+        for label, values in curves:
+            ax.semilogy(theta, values, label=label)
+        ax.set_xlabel("scattering angle θ (degrees)")
+        ax.set_ylabel(ylabel)
+        ax.set_title(title)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend()
+        fig.tight_layout()
+        path = IMAGES / name
+        fig.savefig(path)
+        plt.close(fig)
+        return path
+
+    hg = plot([(f"g = {g:g}", M.phase("hg", cos_t, g)) for g in (0.99, 0.5, -0.5, -0.99)],
+              "P(cos θ)  (1/sr)", "Henyey-Greenstein (eq. 3.8)", "fig_3_1_hg_phase.png")
+    ff = plot([(f"μ = {mu:g}, n = 1.05", M.phase("ff", cos_t, mu, 1.05)) for mu in (3.5, 4.0, 4.5)],
+              "P(θ)  (1/sr)", "Fournier-Forand (eqs. 3.9-3.12)", "fig_3_2_ff_phase.png")
+    return [("fig. 3.1", "The Henyey Greenstein phase function for g = 0.99, 0.5, -0.5, -0.99.", hg),
+            ("fig. 3.2", "The Fournier-Forand phase function for mu = 3.5, 4, 4.5 (the seed's "
+             "0.35-0.5 is a typo, docs/marcher.md §6), n = 1.05; Petzold's data are not reproduced.", ff)]
 
 
 def write_page(results: list[dict], plots, repeats: int, total: float):
