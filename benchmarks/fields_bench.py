@@ -40,6 +40,9 @@ if str(ROOT) not in sys.path:
 from benchmarks.prospero_bench import PROSPERO, tile_timings  # noqa: E402
 
 BACKENDS = ("llvm", "c", "opencl")
+# the OpenCL backend held to its scalar kernel (one work-item per point, VDSL_OPENCL_SIMD=0):
+# what the opencl row was before the explicitly SIMD kernel, measured in the same run
+SCALAR_CL = "opencl, scalar kernel"
 NOTE = ("This is a shared 2-vCPU VM: other jobs ran beside these measurements, so wall times "
         "(above all the 2-thread ones) can move by up to 2x between runs; compare rows of one "
         "run. The 1-thread CPU time of the tile renderer is the steadiest figure.")
@@ -89,13 +92,53 @@ def machine() -> dict:
     return info
 
 
-def _median_time(fn, repeats: int) -> tuple[float, object]:
-    times, res = [], None
+def _process_cpu() -> float:
+    """CPU seconds of this process, every thread (the backends' worker threads included)."""
+    import resource
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+
+
+def _median_time(fn, repeats: int, cpu: list | None = None) -> tuple[float, object]:
+    """Median wall time of fn() and its last result; with cpu=[], the median process CPU time
+    per call is appended to it (steadier than wall time on a shared machine)."""
+    times, cpus, res = [], [], None
     for _ in range(repeats):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), _process_cpu()
         res = fn()
         times.append(time.perf_counter() - t)
+        cpus.append(_process_cpu() - c)
+    if cpu is not None:
+        cpu.append(statistics.median(cpus))
     return statistics.median(times), res
+
+
+def _field(prog, name: str, be: str):
+    """prog.field(name, backend=be), or for SCALAR_CL the same entries built with the SIMD
+    kernel switched off (compiled apart from the program's cache of fields)."""
+    if be != SCALAR_CL:
+        return prog.field(name, backend=be)
+    from vdsl.backends.opencl import OpenCLExecutable
+    from vdsl.codegen.emit import FieldIR
+    from vdsl.program import Field
+    fir = prog.ir(name)
+    exes: dict = {}
+
+    def compiled(which):
+        if which not in exes:
+            part = (FieldIR(name, fir.kind, fir.value, None) if which == "value" else
+                    FieldIR(f"{name}_grad", "vector" if len(fir.grad) == 3 else "matrix", fir.grad, None))
+            old = os.environ.get("VDSL_OPENCL_SIMD")
+            os.environ["VDSL_OPENCL_SIMD"] = "0"
+            try:
+                exes[which] = OpenCLExecutable([part])
+            finally:
+                if old is None:
+                    del os.environ["VDSL_OPENCL_SIMD"]
+                else:
+                    os.environ["VDSL_OPENCL_SIMD"] = old
+        return exes[which]
+    return Field(fir, compiled, "float32")
 
 
 # ---- Prospero ----------------------------------------------------------------------------------
@@ -121,22 +164,31 @@ def bench_prospero(quick: bool, rows: list, notes: list) -> dict:
     res["numpy_s"] = t_np * len(pts) / len(sub)
     res["numpy_subset"] = len(sub)
     rows.append(["prospero", "numpy", "frame_s", res["numpy_s"], "s", f"{len(sub)} points, scaled to {n}^2"])
-    for be in (() if quick else BACKENDS):
+    for be in (() if quick else BACKENDS + (SCALAR_CL,)):
         t0 = time.perf_counter()
         try:
-            f = prog.field("prospero", backend=be)
+            f = _field(prog, "prospero", be)
             f(pts[:1024])  # compiles (entries compile on first use) and warms up
         except Exception as exc:  # report, keep going
             notes.append(f"{be}: failed to compile Prospero: {type(exc).__name__}: {str(exc)[:200]}")
             continue
         compile_s = time.perf_counter() - t0
-        t, v = _median_time(lambda: f(pts), 5)
+        # the first full frame apart: PoCL generates the work-group code at the first launch
+        # of each launch size, so the 1024-point warm-up does not cover it
+        t1 = time.perf_counter()
+        f(pts)
+        first_s = time.perf_counter() - t1
+        cpu: list = []
+        t, v = _median_time(lambda: f(pts), 5, cpu)
         inside = v.reshape(n, n) > 0
         same = bool(np.array_equal(inside, mask.astype(bool)))
-        res["backends"][be] = {"compile_s": compile_s, "frame_s": t, "inside": int(inside.sum()),
-                               "same_mask": same, "mismatch": int((inside != mask.astype(bool)).sum())}
-        rows += [["prospero", be, "compile_s", compile_s, "s", ""],
+        res["backends"][be] = {"compile_s": compile_s, "first_s": first_s, "frame_s": t, "cpu_s": cpu[0],
+                               "inside": int(inside.sum()), "same_mask": same,
+                               "mismatch": int((inside != mask.astype(bool)).sum())}
+        rows += [["prospero", be, "compile_s", compile_s, "s", "build + a 1024-point call"],
+                 ["prospero", be, "first_frame_s", first_s, "s", "first full call, cold"],
                  ["prospero", be, "frame_s", t, "s", "median of 5"],
+                 ["prospero", be, "frame_cpu_s", cpu[0], "s", "process CPU time (all threads), median of 5"],
                  ["prospero", be, "inside", int(inside.sum()), "pixels", ""],
                  ["prospero", be, "mask_equals_tiles", same, "", ""]]
     for th, (med, mn) in tt["wall"].items():
@@ -154,10 +206,10 @@ def bench_pyro(quick: bool, rows: list, notes: list) -> dict:
     npts = 100_000 if quick else 1_000_000
     pts = np.random.default_rng(1).uniform(-1.5, 1.5, (npts, 3)).astype(np.float32)
     out = {"npts": npts, "rows": []}
-    for be in BACKENDS + ("numpy",):
+    for be in BACKENDS + (SCALAR_CL, "numpy"):
         t0 = time.perf_counter()
         try:
-            f = prog.field("pyro", backend=be)
+            f = _field(prog, "pyro", be)
             use = pts if be != "numpy" else pts[: npts // 20]
             f(use[:1024]); f.grad(use[:1024])   # compiles both entries and warms up
         except Exception as exc:
@@ -190,26 +242,29 @@ def to_markdown(mach: dict, pro: dict, pyro: dict, notes: list) -> str:
          f"### Prospero, {n}×{n}", "",
          f"The image of /work/shared/data/prospero/prospero.vm over x, y in [-1, 1], z = 0; "
          f"{ops} SSA instructions after vdsl's simplifier. Frame = one batch call over the "
-         f"{n * n:,} float32 points; compile time (cold build cache) apart; medians of 5.", "",
+         f"{n * n:,} float32 points; medians of 5. Compile = build (cold build cache) and a "
+         f"1024-point call; first frame = the first full call after it (OpenCL: PoCL generates "
+         f"the work-group code for each launch size at its first launch).", "",
          f"Arithmetic limit = ops × pixels ÷ (cores × SIMD lanes × clock) = {ops} × {n * n:,} ÷ "
          f"({cores} × {lanes} × {ghz:.2f}e9) = **{limit * 1e3:.1f} ms** "
          f"(one float32 vector operation per core per cycle, every SSA instruction counted as one "
          f"operation; the brute-force LLVM and C batch entries run on all {cores} cores).", "",
-         "| evaluator | compile s | frame ms | × NumPy | ÷ arithmetic limit | inside pixels | mask = tiles |",
-         "|---|---:|---:|---:|---:|---:|---|"]
+         "| evaluator | compile s | first frame s | frame ms | CPU ms (all threads) | × NumPy | ÷ arithmetic limit | inside pixels | mask = tiles |",
+         "|---|---:|---:|---:|---:|---:|---:|---:|---|"]
     np_s = pro["numpy_s"]
-    L.append(f"| numpy (float64 reference; {pro['numpy_subset']:,} points, scaled) | – | "
-             f"{np_s * 1e3:.0f} | 1 | {np_s / limit:.0f} | – | – |")
+    L.append(f"| numpy (float64 reference; {pro['numpy_subset']:,} points, scaled) | – | – | "
+             f"{np_s * 1e3:.0f} | – | 1 | {np_s / limit:.0f} | – | – |")
     for be, r in pro["backends"].items():
-        L.append(f"| {be} | {r['compile_s']:.1f} | {r['frame_s'] * 1e3:.1f} | {np_s / r['frame_s']:.0f} | "
+        L.append(f"| {be} | {r['compile_s']:.1f} | {r['first_s']:.2f} | {r['frame_s'] * 1e3:.1f} | "
+                 f"{r['cpu_s'] * 1e3:.0f} | {np_s / r['frame_s']:.0f} | "
                  f"{r['frame_s'] / limit:.1f} | {r['inside']:,} | "
                  f"{'yes' if r['same_mask'] else 'NO (' + str(r['mismatch']) + ' pixels)'} |")
     tt = pro["tiles"]
     for th, (med, mn) in tt["wall"].items():
         L.append(f"| tiles, {th} thread{'s' if th > 1 else ''} (median of {tt['repeats']}) | "
-                 f"{tt['build_s']:.2f} (tape) | {med * 1e3:.2f} | {np_s / med:.0f} | {med / limit:.2f} | "
+                 f"{tt['build_s']:.2f} (tape) | – | {med * 1e3:.2f} | – | {np_s / med:.0f} | {med / limit:.2f} | "
                  f"{int(tt['mask'].sum()):,} | – |")
-    L.append(f"| tiles, 1 thread, CPU time | – | {tt['cpu1'][0] * 1e3:.2f} | {np_s / tt['cpu1'][0]:.0f} | "
+    L.append(f"| tiles, 1 thread, CPU time | – | – | {tt['cpu1'][0] * 1e3:.2f} | {tt['cpu1'][0] * 1e3:.2f} | {np_s / tt['cpu1'][0]:.0f} | "
              f"{tt['cpu1'][0] / limit:.2f} | | |")
     L.append("")
     st = tt["stats"]
@@ -267,11 +322,14 @@ def to_markdown(mach: dict, pro: dict, pyro: dict, notes: list) -> str:
           "per-tile JIT would cost more to compile than the tile takes to interpret).",
           "- **C**: brute force, the generated C99 compiled by cc (the field body forced inline "
           "into the `omp simd` batch loop), on both cores.",
-          "- **OpenCL**: brute force, one work-item per point, on PoCL's CPU device (all cores).",
+          "- **OpenCL**: brute force on PoCL's CPU device (all cores), the `_batch_simd` kernel: "
+          "each work-item evaluates 16 points as `float16` vectors (PoCL does not vectorise a "
+          "long kernel across work-items itself); fields with an operation that has no vector "
+          "form (grid reads) take the scalar kernel, one work-item per point.",
+          f"- **{SCALAR_CL}**: the same backend with `VDSL_OPENCL_SIMD=0`, the scalar `_batch` "
+          "kernel, one work-item per point (what the opencl row ran before the SIMD kernel; the "
+          "default on GPUs).",
           ""]
-    if "opencl" in pro["backends"]:
-        notes.append("the OpenCL compile time is a lower bound: PoCL generates the work-group code "
-                     "at the first launch (the untimed warm-up call)")
     if notes:
         L += ["Notes from this run:", ""] + [f"- {x}" for x in notes] + [""]
     return "\n".join(L)
@@ -294,6 +352,7 @@ def main(quick: bool = False, out_dir=None, docs=None):
     import tempfile
     # compile times are cold: a fresh build cache for this run
     os.environ["VDSL_CACHE_DIR"] = tempfile.mkdtemp(prefix="vdsl-bench-cache-")
+    os.environ.setdefault("POCL_KERNEL_CACHE", "0")   # and PoCL's own cache of built kernels
     rows: list = []
     notes: list = []
     mach = machine()

@@ -1,13 +1,16 @@
 """Grid benchmark (not a test): memory per active voxel and lookup cost, vdsl vs OpenVDB.
 
-    .venv/bin/python benchmarks/grid_bench.py [--quick] [--out docs/performance.md]
+    .venv/bin/python benchmarks/grid_bench.py [--quick] [--out docs/performance.md] [--no-write]
+        [--scenes sphere,shell] [--rounds 3] [--reps 5]
 
 Scenes: (a) a fog sphere (density 1 - r/R, R = 0.4 N) in a 512^3 grid, (b) a narrow-band shell
 (signed distance r - R where |sdf| < 3 voxels, background 3) in a 2048^3 grid. Every grid holds
 the same voxels, built from the same float arithmetic. Lookups are timed in C (vdsl) and C++
 (OpenVDB, ValueAccessor), never per lookup through Python: "coherent" sweeps a slab of the active
 bounding box with i fastest, "random" reads 4M voxels uniform in the active bounding box (the
-same coordinates for every structure). Figures are medians of repeated runs.
+same coordinates for every structure). Figures are medians of repeated runs. vdsl lookups are
+timed per kind (the kind's own lookup, chosen outside the loop) and generic (vdsl_grid_lookup,
+dispatching per call); the library is built like the runtime (cbuild, -O2).
 
 OpenVDB comes from Debian's libopenvdb-dev, installed here with apt-get if missing; it is never
 a runtime dependency of vdsl.
@@ -78,6 +81,30 @@ double bench_coherent(const vdsl_grid *g, const int32_t *lo, const int32_t *hi, 
     for (int64_t k = lo[2]; k < hi[2]; k++)
         for (int64_t j = lo[1]; j < hi[1]; j++)
             for (int64_t i = lo[0]; i < hi[0]; i++) { s += vdsl_grid_lookup(&g->h, g->index, g->data, i, j, k); n++; }
+    double t = now() - t0; *sink += s; return t / n * 1e9;
+}
+/* per-kind lookups (grid_lookup.h): the kind is chosen once, outside the loop, as a loop over
+ * one grid (a marcher bound to it, generated code) would; OpenVDB's accessor is likewise
+ * specialised for its tree type at compile time */
+#define RANDOM_LOOP(FN) for (int64_t p = 0; p < n; p++) s += FN(&g->h, g->index, g->data, ijk[3*p], ijk[3*p+1], ijk[3*p+2])
+double bench_random_kind(const vdsl_grid *g, int64_t n, const int32_t *ijk, double *sink) {
+    float s = 0; double t0 = now();
+    switch (g->h.kind) {
+    case VDSL_GRID_SPARSE2: RANDOM_LOOP(vdsl_grid_lookup_sparse2); break;
+    case VDSL_GRID_SPARSE1: RANDOM_LOOP(vdsl_grid_lookup_sparse1); break;
+    default: RANDOM_LOOP(vdsl_grid_lookup_dense); break;
+    }
+    double t = now() - t0; *sink += s; return t / n * 1e9;
+}
+#define COHERENT_LOOP(FN) for (int64_t k = lo[2]; k < hi[2]; k++) for (int64_t j = lo[1]; j < hi[1]; j++) \
+    for (int64_t i = lo[0]; i < hi[0]; i++) { s += FN(&g->h, g->index, g->data, i, j, k); n++; }
+double bench_coherent_kind(const vdsl_grid *g, const int32_t *lo, const int32_t *hi, double *sink) {
+    float s = 0; double t0 = now(); int64_t n = 0;
+    switch (g->h.kind) {
+    case VDSL_GRID_SPARSE2: COHERENT_LOOP(vdsl_grid_lookup_sparse2); break;
+    case VDSL_GRID_SPARSE1: COHERENT_LOOP(vdsl_grid_lookup_sparse1); break;
+    default: COHERENT_LOOP(vdsl_grid_lookup_dense); break;
+    }
     double t = now() - t0; *sink += s; return t / n * 1e9;
 }
 int64_t count_active(const vdsl_grid *g) {
@@ -209,13 +236,17 @@ def machine() -> str:
             + f"; {cc}; single-threaded")
 
 
-def run(quick: bool):
+def run(quick: bool, scenes_wanted=("sphere", "shell"), rounds=None, reps=None):
     lib = load_library({"grid.c": (runtime_dir() / "grid.c").read_text(), "bench.c": BENCH_C},
                        name="grid_bench", include_dirs=[runtime_dir()])
     lib.bench_random.restype = C.c_double
     lib.bench_random.argtypes = [C.c_void_p, C.c_int64, C.c_void_p, C.POINTER(C.c_double)]
     lib.bench_coherent.restype = C.c_double
     lib.bench_coherent.argtypes = [C.c_void_p, C.c_void_p, C.c_void_p, C.POINTER(C.c_double)]
+    for fn in ("bench_random_kind", "bench_coherent_kind"):
+        getattr(lib, fn).restype = C.c_double
+    lib.bench_random_kind.argtypes = lib.bench_random.argtypes
+    lib.bench_coherent_kind.argtypes = lib.bench_coherent.argtypes
     lib.count_active.restype = C.c_int64
     lib.count_active.argtypes = [C.c_void_p]
     field = C.cast(lib.field, C.c_void_p).value
@@ -223,10 +254,11 @@ def run(quick: bool):
     have_vdb = ensure_openvdb()
     tmp = Path(tempfile.mkdtemp(prefix="gridbench-"))
     vdb = build_vdb(tmp) if have_vdb else None
-    reps = 3 if quick else 5
-    rounds = 2 if quick else 3
+    reps = reps or (3 if quick else 5)
+    rounds = rounds or (2 if quick else 3)
     nrand = 1 << (20 if quick else 22)
     scenes = [("fog sphere", 512, 0), ("narrow-band shell", 256 if quick else 2048, 1)]
+    scenes = [s for s in scenes if s[0].split()[-1] in scenes_wanted]
     results = []
     rng = np.random.default_rng(0)
     sink = C.c_double(0)
@@ -264,15 +296,17 @@ def run(quick: bool):
             grids.append(g)
             rows.append(dict(scene=name, N=N, struct=f"vdsl {kind}" + ("" if kind == "dense" else f" B={B}"),
                              bytes=g.nbytes, active=active, bpv=g.nbytes / active, blocks=g.blocks_allocated,
-                             build=build, tr=[], tc=[]))
+                             build=build, tr=[], tc=[], trg=[], tcg=[]))
         vdb_runs = []
         # rounds interleave every structure (and the OpenVDB process) so that drift on a shared
         # machine affects all alike; each figure is the median over rounds x repetitions
         for rnd in range(rounds):
             for g, row in zip(grids, rows):
                 for _ in range(reps):
-                    row["tr"].append(lib.bench_random(g.address, nrand, ijk.ctypes.data, C.byref(sink)))
-                    row["tc"].append(lib.bench_coherent(g.address, clo.ctypes.data, chi.ctypes.data, C.byref(sink)))
+                    row["tr"].append(lib.bench_random_kind(g.address, nrand, ijk.ctypes.data, C.byref(sink)))
+                    row["tc"].append(lib.bench_coherent_kind(g.address, clo.ctypes.data, chi.ctypes.data, C.byref(sink)))
+                    row["trg"].append(lib.bench_random(g.address, nrand, ijk.ctypes.data, C.byref(sink)))
+                    row["tcg"].append(lib.bench_coherent(g.address, clo.ctypes.data, chi.ctypes.data, C.byref(sink)))
             if vdb is not None:
                 p = subprocess.run([str(vdb), str(N), str(mode), repr(R), *map(repr, c), str(coords),
                                     str(nrand), str(reps), "0", *map(str, clo), *map(str, chi)],
@@ -284,6 +318,8 @@ def run(quick: bool):
         for g, row in zip(grids, rows):
             row["random"] = float(np.median(row.pop("tr")))
             row["coherent"] = float(np.median(row.pop("tc")))
+            row["random_generic"] = float(np.median(row.pop("trg")))
+            row["coherent_generic"] = float(np.median(row.pop("tcg")))
             results.append(row)
             print(row, flush=True)
             g.close()
@@ -294,6 +330,7 @@ def run(quick: bool):
                                 bpv=int(kv["bytes"]) / int(kv["active"]),
                                 random=float(np.median([float(k["random_ns"]) for k in vdb_runs])),
                                 coherent=float(np.median([float(k["coherent_ns"]) for k in vdb_runs])),
+                                random_generic=None, coherent_generic=None,
                                 blocks=0, build=0.0))
             print(results[-1], flush=True)
     shutil.rmtree(tmp, ignore_errors=True)
@@ -306,7 +343,7 @@ NOTE = ("Caveat: this is a shared 2-vCPU VM; absolute figures moved by up to 2x 
 
 def to_markdown(results, mach: str) -> str:
     lines = ["## Grids", "",
-             "Generated by `benchmarks/grid_bench.py` (lookups timed in C / C++; medians over 3 interleaved rounds × 5 runs; "
+             "Generated by `benchmarks/grid_bench.py` (lookups timed in C / C++; medians over interleaved rounds × runs; "
              "not a test).", "", f"Machine: {mach}.", "",
              "Memory is the structure's bytes after `shrink_to_fit` (header + index + data + block "
              "list; OpenVDB: `Grid::memUsage()`), divided by the number of active (non-background) "
@@ -314,11 +351,18 @@ def to_markdown(results, mach: str) -> str:
              "fastest over the bounding box (the shell: a 16-voxel slab through the centre). Every "
              "structure holds the same voxels.", "",
              NOTE, "",
-             "| scene | structure | active voxels | MB | bytes/active voxel | random ns/lookup | coherent ns/lookup |",
-             "|---|---|---:|---:|---:|---:|---:|"]
+             "Lookups are timed two ways: *per-kind* calls the kind's own lookup "
+             "(`vdsl_grid_lookup_sparse2` etc., the kind chosen once outside the loop, as a loop over one "
+             "grid should; OpenVDB's accessor is likewise specialised at compile time), *generic* calls "
+             "`vdsl_grid_lookup`, which dispatches on the kind per call. The targets are judged on "
+             "per-kind, generic ratios are given too.", "",
+             "| scene | structure | active voxels | MB | bytes/active voxel | random ns/lookup | coherent ns/lookup | random, generic | coherent, generic |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+    fmt = lambda v: "–" if v is None else f"{v:.2f}"
     for r in results:
         lines.append(f"| {r['scene']} {r['N']}³ | {r['struct']} | {r['active']:,} | "
-                     f"{r['bytes'] / 1e6:.1f} | {r['bpv']:.2f} | {r['random']:.2f} | {r['coherent']:.2f} |")
+                     f"{r['bytes'] / 1e6:.1f} | {r['bpv']:.2f} | {r['random']:.2f} | {r['coherent']:.2f} | "
+                     f"{fmt(r.get('random_generic'))} | {fmt(r.get('coherent_generic'))} |")
     lines.append("")
     # targets
     out = ["Targets:", ""]
@@ -331,7 +375,8 @@ def to_markdown(results, mach: str) -> str:
             notes = []
             if dense:
                 notes.append(f"random {r['random'] / dense['random']:.2f}× dense "
-                             f"({'met' if r['random'] <= 2 * dense['random'] else 'NOT met'}: ≤ 2×)")
+                             f"({'met' if r['random'] <= 2 * dense['random'] else 'NOT met'}: ≤ 2×; "
+                             f"generic {r['random_generic'] / dense['random_generic']:.2f}×)")
             if vdb:
                 notes.append(f"random {r['random'] / vdb['random']:.2f}× OpenVDB, coherent "
                              f"{r['coherent'] / vdb['coherent']:.2f}× "
@@ -344,7 +389,7 @@ def to_markdown(results, mach: str) -> str:
         out.append("- the 2048³ dense grid (32 GiB) does not fit in this machine's memory: no dense "
                    "baseline for the shell.")
     out.append("")
-    out.append("Pending: the appendix-B sparse-vs-dense *render* comparison needs the marcher.")
+    out.append("The appendix-B sparse-vs-dense *render* comparison is its own section below.")
     out.append("")
     return "\n".join(lines + out)
 
@@ -368,8 +413,11 @@ def main():
     ap.add_argument("--quick", action="store_true", help="small shell, fewer repetitions")
     ap.add_argument("--out", default=str(ROOT / "docs" / "performance.md"))
     ap.add_argument("--no-write", action="store_true")
+    ap.add_argument("--scenes", default="sphere,shell", help="comma list: sphere, shell")
+    ap.add_argument("--rounds", type=int, default=None)
+    ap.add_argument("--reps", type=int, default=None)
     a = ap.parse_args()
-    res = run(a.quick)
+    res = run(a.quick, tuple(a.scenes.split(",")), a.rounds, a.reps)
     md = to_markdown(res, machine())
     print(md)
     if not a.no_write:

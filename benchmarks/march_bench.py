@@ -204,6 +204,8 @@ def main():
         dsm_build.append(img.stats.dsm_seconds)
     results["vdsl_c_dsm_s"] = ts
     results["vdsl_c_dsm_build_s"] = dsm_build
+    results["vdsl_c_dsm_bytes"] = {"sparse": img.stats.dsm_bytes, "dense": img.stats.dsm_dense_bytes,
+                                   "blocks": img.stats.dsm_blocks}
     imgs["c_dsm"] = img.rgba
     from vdsl.image import Image
     Image(vdb_img).write_png(out / "vdb.png")

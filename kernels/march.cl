@@ -2,7 +2,8 @@
  * (vdsl/runtime/march.py inlines the includes from kernels/ and runtime_c/).
  *
  *   vdsl_render_kernel: global size (width, height); one work-item per pixel.
- *   vdsl_dsm_kernel:    global size (number of DSM vertices of `light`).
+ *   vdsl_dsm_advance_kernel:  global size (nu, nv) of a DSM face, once per vertex plane;
+ *   vdsl_dsm_resample_kernel: global size (dims along the face's axes b, c), after each advance.
  *   vdsl_params_size_kernel: writes sizeof(vdsl_render_params), to check the host layout.
  *
  * stats: int[8] = [nan_count, have_first, x, y, z (float bits), nonfinite_count, 0, 0];
@@ -36,15 +37,30 @@ __kernel void vdsl_render_kernel(__global const vdsl_render_params *p, VDSL_SCEN
     vdsl_cl_flush(&acc, stats);
 }
 
-__kernel void vdsl_dsm_kernel(__global const vdsl_render_params *p, VDSL_SCENE_DATA_T scene,
-                              int light, __global float *dsm, __global int *stats) {
-    long idx = (long)get_global_id(0);
-    long n = (long)p->dsm_dims[light][0] * p->dsm_dims[light][1] * p->dsm_dims[light][2];
-    if (idx >= n) return;
+/* DSM build, one face `fi` of `faces` (from the host's vdsl_dsm_faces), one plane q per
+   pair of launches: advance every texel's running integral `run` (nu x nv floats, zeroed before
+   q = 0) to plane q, then resample plane q's vertices from I.  The same march.c functions as
+   the C build (which streams bands of texel rows through all planes instead). */
+__kernel void vdsl_dsm_advance_kernel(__global const vdsl_render_params *p, VDSL_SCENE_DATA_T scene,
+                                      __global const vdsl_dsm_face *faces, int fi, int q,
+                                      __global float *run, __global int *stats) {
+    __global const vdsl_dsm_face *f = faces + fi;
+    int i = (int)get_global_id(0), j = (int)get_global_id(1);
+    if (i >= f->nu || j >= f->nv) return;
     vdsl_acc acc;
     vdsl_acc_init(&acc);
-    dsm[p->dsm_offset[light] + idx] = vdsl_dsm_vertex(p, scene, light, idx, &acc);
+    size_t o = (size_t)j * (size_t)f->nu + (size_t)i;
+    run[o] = vdsl_dsm_advance(p, scene, f, i, j, q, run[o], &acc);
     vdsl_cl_flush(&acc, stats);
+}
+
+__kernel void vdsl_dsm_resample_kernel(__global const vdsl_render_params *p,
+                                       __global const vdsl_dsm_face *faces, int fi, int q,
+                                       __global const float *run, __global float *store) {
+    __global const vdsl_dsm_face *f = faces + fi;
+    int ib = (int)get_global_id(0), ic = (int)get_global_id(1);
+    if (ib >= p->dsm_dims[f->light][f->axis_b] || ic >= p->dsm_dims[f->light][f->axis_c]) return;
+    vdsl_dsm_resample(p, f, q, ib, ic, run, 0, f->nv - 1, store);
 }
 
 __kernel void vdsl_params_size_kernel(__global int *out) {

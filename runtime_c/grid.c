@@ -122,21 +122,41 @@ vdsl_grid *vdsl_grid_create(int kind, int32_t nx, int32_t ny, int32_t nz, int ch
     }
     if (kind == VDSL_GRID_SPARSE1) {
         h->ntop = (int64_t)h->bx * h->by * h->bz;
-    } else {
+        if (h->ntop > ((int64_t)1 << 40) ||
+            grow((void **)&g->index, &g->index_cap, h->ntop, sizeof(int32_t)) != VDSL_OK) {
+            free(g);
+            return NULL;
+        }
+        memset(g->index, 0xff, (size_t)h->ntop * sizeof(int32_t)); /* all -1 */
+        h->index_len = h->ntop;
+        return g;
+    }
+    {
+        /* two-level: tile slot 0 is the shared empty tile (all entries 0) and data block 0 the
+         * shared background block, so every top entry and every tile entry is a valid slot and
+         * a lookup is a fixed chain of loads with no empty tests (docs/grids.md) */
         const int32_t t = 1 << lt;
+        const int64_t T3 = (int64_t)1 << (3 * lt), nb = ((int64_t)1 << (3 * lb)) * channels;
+        int64_t e;
         h->tx = (h->bx + t - 1) >> lt;
         h->ty = (h->by + t - 1) >> lt;
         h->tz = (h->bz + t - 1) >> lt;
         h->ntop = (int64_t)h->tx * h->ty * h->tz;
+        if (h->ntop > ((int64_t)1 << 40) ||
+            grow((void **)&g->index, &g->index_cap, h->ntop + T3, sizeof(int32_t)) != VDSL_OK ||
+            grow((void **)&g->data, &g->data_cap, nb, sizeof(vdsl_real)) != VDSL_OK) {
+            free(g->index);
+            free(g->data);
+            free(g);
+            return NULL;
+        }
+        memset(g->index, 0, (size_t)(h->ntop + T3) * sizeof(int32_t));
+        h->index_len = h->ntop + T3;
+        for (e = 0; e < nb; e++)
+            g->data[e] = h->background[e % channels];
+        h->data_len = nb;
+        return g;
     }
-    if (h->ntop > ((int64_t)1 << 40) ||
-        grow((void **)&g->index, &g->index_cap, h->ntop, sizeof(int32_t)) != VDSL_OK) {
-        free(g);
-        return NULL;
-    }
-    memset(g->index, 0xff, (size_t)h->ntop * sizeof(int32_t)); /* all -1 */
-    h->index_len = h->ntop;
-    return g;
 }
 
 void vdsl_grid_destroy(vdsl_grid *g)
@@ -149,7 +169,8 @@ void vdsl_grid_destroy(vdsl_grid *g)
     free(g);
 }
 
-/* Slot in index holding block (bi,bj,bk)'s number; -1 if its tile is unallocated and alloc=0. */
+/* Slot in index holding block (bi,bj,bk)'s number; -1 if its tile is unallocated and alloc=0
+ * (two-level: the shared empty tile is never written, so a tile is allocated first). */
 static int64_t block_slot(vdsl_grid *g, int64_t bi, int64_t bj, int64_t bk, int alloc, int *err)
 {
     vdsl_grid_header *h = &g->h;
@@ -160,7 +181,7 @@ static int64_t block_slot(vdsl_grid *g, int64_t bi, int64_t bj, int64_t bk, int 
         const int64_t tm = ((int64_t)1 << lt) - 1, T3 = (int64_t)1 << (3 * lt);
         const int64_t top = (bi >> lt) + (int64_t)h->tx * ((bj >> lt) + (int64_t)h->ty * (bk >> lt));
         int32_t t = g->index[top];
-        if (t < 0) {
+        if (t == 0) {
             if (!alloc)
                 return -1;
             if (h->ntiles == 0x7fffffff ||
@@ -168,9 +189,9 @@ static int64_t block_slot(vdsl_grid *g, int64_t bi, int64_t bj, int64_t bk, int 
                 *err = VDSL_ERR_NOMEM;
                 return -1;
             }
-            memset(g->index + h->index_len, 0xff, (size_t)T3 * sizeof(int32_t));
+            memset(g->index + h->index_len, 0, (size_t)T3 * sizeof(int32_t));
             h->index_len += T3;
-            t = g->index[top] = h->ntiles++;
+            t = g->index[top] = ++h->ntiles; /* slots 1..ntiles; 0 is the empty tile */
         }
         return h->ntop + ((int64_t)t << (3 * lt)) + ((bi & tm) | ((bj & tm) << lt) | ((bk & tm) << (2 * lt)));
     }
@@ -183,14 +204,17 @@ static int32_t block_get(vdsl_grid *g, int64_t bi, int64_t bj, int64_t bk, int a
     const int64_t slot = block_slot(g, bi, bj, bk, alloc, err);
     int64_t B3, n, e;
     int32_t b;
+    const int32_t empty = h->kind == VDSL_GRID_SPARSE2 ? 0 : -1; /* two-level: block 0 = background */
     if (slot < 0)
         return -1;
     b = g->index[slot];
-    if (b >= 0 || !alloc)
+    if (b != empty)
         return b;
+    if (!alloc)
+        return -1;
     B3 = (int64_t)1 << (3 * h->log2_block);
     n = B3 * h->channels;
-    if (h->nblocks == 0x7fffffff ||
+    if (h->nblocks >= 0x7fffffff - (empty == 0) ||
         grow((void **)&g->data, &g->data_cap, h->data_len + n, sizeof(vdsl_real)) != VDSL_OK ||
         grow((void **)&g->block_coords, &g->coords_cap, 3 * ((int64_t)h->nblocks + 1), sizeof(int32_t)) != VDSL_OK) {
         *err = VDSL_ERR_NOMEM;
@@ -199,10 +223,12 @@ static int32_t block_get(vdsl_grid *g, int64_t bi, int64_t bj, int64_t bk, int a
     for (e = 0; e < n; e++)
         g->data[h->data_len + e] = h->background[e % h->channels];
     h->data_len += n;
-    b = h->nblocks++;
-    g->block_coords[3 * (int64_t)b] = (int32_t)bi;
-    g->block_coords[3 * (int64_t)b + 1] = (int32_t)bj;
-    g->block_coords[3 * (int64_t)b + 2] = (int32_t)bk;
+    /* block_coords[q] is the q-th allocated block; its data block is q (one-level) or q + 1
+     * (two-level, after the background block) */
+    g->block_coords[3 * (int64_t)h->nblocks] = (int32_t)bi;
+    g->block_coords[3 * (int64_t)h->nblocks + 1] = (int32_t)bj;
+    g->block_coords[3 * (int64_t)h->nblocks + 2] = (int32_t)bk;
+    b = h->nblocks++ + (empty == 0);
     g->index[slot] = b;
     return b;
 }
@@ -283,6 +309,21 @@ int vdsl_grid_gradient_many(const vdsl_grid *g, int64_t n, const vdsl_real *xyz,
     for (p = 0; p < n; p++)
         vdsl_grid_gradient(&g->h, g->index, g->data, xyz[3 * p], xyz[3 * p + 1], xyz[3 * p + 2],
                            fd_order, order, boundary, out + p * 3 * ch);
+    return VDSL_OK;
+}
+
+int vdsl_frustum_gradient_many(const vdsl_grid *g, const vdsl_frustum *frustum, int64_t n,
+                               const vdsl_real *xyz, int fd_order, int order, int boundary,
+                               vdsl_real *out)
+{
+    int64_t p;
+    const int ch = g->h.channels;
+    if (!frustum || order < 1 || order > VDSL_MAX_INTERP_ORDER || fd_order < 1 ||
+        fd_order > VDSL_MAX_FD_ORDER)
+        return VDSL_ERR_ARG;
+    for (p = 0; p < n; p++)
+        vdsl_frustum_gradient(frustum, &g->h, g->index, g->data, xyz[3 * p], xyz[3 * p + 1],
+                              xyz[3 * p + 2], fd_order, order, boundary, out + p * 3 * ch);
     return VDSL_OK;
 }
 

@@ -64,6 +64,11 @@ int vdsl_grid_sample_many(const vdsl_grid *g, const vdsl_frustum *frustum, int64
 /* Gradient (rectangular grids): out n*3*channels, [point][axis][channel]. */
 int vdsl_grid_gradient_many(const vdsl_grid *g, int64_t n, const vdsl_real *xyz, int fd_order,
                             int order, int boundary, vdsl_real *out);
+/* Gradient of a frustum grid in world space (chain rule through eq. 4.5, see
+ * vdsl_frustum_gradient): out n*3*channels, [point][axis][channel]. */
+int vdsl_frustum_gradient_many(const vdsl_grid *g, const vdsl_frustum *frustum, int64_t n,
+                               const vdsl_real *xyz, int fd_order, int order, int boundary,
+                               vdsl_real *out);
 
 /* Stamping (seed section 4.6, algorithms 3/4): for every sample whose position lies in the
  * world box [lo, hi] (inclusive), g = blend(g, f(x)). Only blocks overlapping the box are
@@ -84,6 +89,12 @@ void vdsl_frustum_world_to_cell_many(const vdsl_frustum *f, int64_t n, const vds
                                      vdsl_real *out);
 void vdsl_frustum_cell_to_world_many(const vdsl_frustum *f, int64_t n, const vdsl_real *cijk,
                                      vdsl_real *out);
+
+/* Number of values replaced since the process started because they were NaN (-> the channel's
+ * background) or beyond +-1e30 (Inf included; -> +-1e30): field values and blend results written
+ * by stamping (docs/stability.md). vdsl_grid_set never replaces: it refuses such values with
+ * VDSL_ERR_ARG, as vdsl_grid_create refuses such a background. Process-wide, not thread-safe. */
+int64_t vdsl_grid_nonfinite_replaced(void);
 
 /* Statistics and raw access. */
 int64_t vdsl_grid_bytes(const vdsl_grid *g);          /* header + used arrays */

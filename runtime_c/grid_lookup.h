@@ -11,9 +11,12 @@
  *                     the block's B^3 voxels are data[(b*B^3 + li + B*(lj + B*lk))*channels + c]
  *                     with (bi,li) = (i >> log2_block, i & (B-1)) and likewise for j, k
  *   VDSL_GRID_SPARSE2 index[0 .. ntop) is the top level: index[ti + tx*(tj + ty*tk)] = tile
- *                     number t or -1, ti = bi >> log2_tile; tile t's T^3 block entries are
+ *                     slot t, ti = bi >> log2_tile; tile t's T^3 block entries are
  *                     index[ntop + t*T^3 + (bi&(T-1)) + T*((bj&(T-1)) + T*(bk&(T-1)))], each
- *                     a block number or -1, then data as for SPARSE1.
+ *                     a data block number, then data as for SPARSE1. No -1 entries: slot 0
+ *                     is a shared all-zero (empty) tile and data block 0 a shared block of
+ *                     background values, so empty regions read the background through the
+ *                     same loads (allocated tiles: slots 1..ntiles; blocks: 1..nblocks).
  * All voxel, block and element offsets are computed in int64_t (2750^3 = 2.1e10 voxels is
  * fine); block and tile numbers are int32 (at most 2^31-1 of each).
  *
@@ -93,38 +96,162 @@ typedef struct vdsl_grid_header {
     vdsl_real pad1[3];
 } vdsl_grid_header;
 
+/* Per-kind value offsets: the element offset at which voxel (i,j,k)'s first channel can be read,
+ * or -1 outside the grid (one-level: also in an empty block; two-level empty voxels read the
+ * shared background block instead, same value, no test).
+ *
+ * Each reads every header field it needs first and unconditionally, so that in a caller's loop
+ * over one grid they are loop-invariant loads the compiler can hoist, and addresses in Horner
+ * form so that few values stay live. Random lookups miss the cache; their cost is set by how
+ * many misses the core keeps in flight, which falls as the instructions per lookup grow (25
+ * extra instructions per dense lookup doubled its cost here), so instruction count matters
+ * more than the dependent loads. A loop over one grid should call its kind's function (the kind
+ * never changes); the generic vdsl_grid_offset / vdsl_grid_lookup(_c) dispatch per call
+ * (docs/grids.md, "Per-kind lookups"). */
+VDSL_INLINE int64_t vdsl_grid_value_offset_dense(const VDSL_GLOBAL vdsl_grid_header *h,
+                                                 const VDSL_GLOBAL int32_t *index,
+                                                 int64_t i, int64_t j, int64_t k)
+{
+    const int64_t nx = h->nx, ny = h->ny, nz = h->nz, ch = h->channels;
+    (void)index;
+    if ((uint64_t)i >= (uint64_t)nx || (uint64_t)j >= (uint64_t)ny || (uint64_t)k >= (uint64_t)nz)
+        return -1;
+    return (i + nx * (j + ny * k)) * ch;
+}
+
+/* Sparse kinds test bounds in blocks (bi < bx, ...; two-level: tiles, ti < tx, ...), not
+ * voxels: the voxels of a partial block past n are filled with the background when the block
+ * is allocated and never written (set and stamping stop at n), and an unallocated partial block
+ * reads the background anyway, so the value is the same, and the test reuses the sizes the
+ * addressing needs anyway (fewer live registers in a caller's loop). vdsl_grid_offset keeps
+ * the exact voxel test. */
+VDSL_INLINE int64_t vdsl_grid_value_offset_sparse1(const VDSL_GLOBAL vdsl_grid_header *h,
+                                                   const VDSL_GLOBAL int32_t *index,
+                                                   int64_t i, int64_t j, int64_t k)
+{
+    const int64_t bx = h->bx, by = h->by, bz = h->bz, ch = h->channels;
+    const int32_t lb = h->log2_block;
+    const int64_t bi = i >> lb, bj = j >> lb, bk = k >> lb;
+    int32_t b;
+    if ((uint64_t)bi >= (uint64_t)bx || (uint64_t)bj >= (uint64_t)by || (uint64_t)bk >= (uint64_t)bz)
+        return -1;
+    b = index[bi + bx * (bj + by * bk)];
+    if (b < 0)
+        return -1;
+    /* b*B^3 + li + B*(lj + B*lk) in Horner form: only lb stays live */
+    return (((((((int64_t)b << lb) | (k & (((int64_t)1 << lb) - 1))) << lb) |
+              (j & (((int64_t)1 << lb) - 1))) << lb) | (i & (((int64_t)1 << lb) - 1))) * ch;
+}
+
+/* Two-level offset of an in-bounds voxel from the sizes the caller has read: the top entry,
+ * then t*T^3 + local block, then b*B^3 + local voxel, in Horner form (see sparse1). Never -1:
+ * an empty top entry names the shared empty tile (slot 0), whose entries, like every empty
+ * entry, name the shared background block (data block 0), so a lookup is a fixed chain of three
+ * dependent loads (top, tile, data) with no empty tests. */
+VDSL_INLINE int64_t vdsl_grid_sparse2_offset_in(const VDSL_GLOBAL int32_t *index,
+                                                int64_t ntop, int64_t tx, int64_t ty, int32_t lb,
+                                                int32_t lt, int64_t ch,
+                                                int64_t i, int64_t j, int64_t k)
+{
+    const int64_t bi = i >> lb, bj = j >> lb, bk = k >> lb;
+    const int64_t mt = ((int64_t)1 << lt) - 1, mb = ((int64_t)1 << lb) - 1;
+    const int64_t t = index[(bi >> lt) + tx * ((bj >> lt) + ty * (bk >> lt))];
+    const int64_t b = index[ntop + ((((((t << lt) | (bk & mt)) << lt) | (bj & mt)) << lt) |
+                                    (bi & mt))];
+    return (((((((b << lb) | (k & mb)) << lb) | (j & mb)) << lb) | (i & mb))) * ch;
+}
+
+/* Tile coordinates inside the top level (the two-level bounds test). */
+VDSL_INLINE int vdsl_grid_sparse2_inside(int64_t tx, int64_t ty, int64_t tz, int32_t st,
+                                         int64_t i, int64_t j, int64_t k)
+{
+    return (uint64_t)(i >> st) < (uint64_t)tx && (uint64_t)(j >> st) < (uint64_t)ty &&
+           (uint64_t)(k >> st) < (uint64_t)tz;
+}
+
+VDSL_INLINE int64_t vdsl_grid_value_offset_sparse2(const VDSL_GLOBAL vdsl_grid_header *h,
+                                                   const VDSL_GLOBAL int32_t *index,
+                                                   int64_t i, int64_t j, int64_t k)
+{
+    const int64_t tx = h->tx, ty = h->ty, tz = h->tz, ch = h->channels, ntop = h->ntop;
+    const int32_t lb = h->log2_block, lt = h->log2_tile;
+    if (!vdsl_grid_sparse2_inside(tx, ty, tz, lb + lt, i, j, k))
+        return -1;
+    return vdsl_grid_sparse2_offset_in(index, ntop, tx, ty, lb, lt, ch, i, j, k);
+}
+
+/* Value offset of any kind (dispatch per call). */
+VDSL_INLINE int64_t vdsl_grid_value_offset(const VDSL_GLOBAL vdsl_grid_header *h,
+                                           const VDSL_GLOBAL int32_t *index,
+                                           int64_t i, int64_t j, int64_t k)
+{
+    switch (h->kind) {
+    case VDSL_GRID_SPARSE2: return vdsl_grid_value_offset_sparse2(h, index, i, j, k);
+    case VDSL_GRID_SPARSE1: return vdsl_grid_value_offset_sparse1(h, index, i, j, k);
+    default: return vdsl_grid_value_offset_dense(h, index, i, j, k);
+    }
+}
+
 /* Element offset in data of voxel (i,j,k)'s first channel, or -1 where the value is the
  * background (outside the grid or in an unallocated block/tile). */
 VDSL_INLINE int64_t vdsl_grid_offset(const VDSL_GLOBAL vdsl_grid_header *h,
                                      const VDSL_GLOBAL int32_t *index,
                                      int64_t i, int64_t j, int64_t k)
 {
+    int64_t o;
+    /* exact voxel bounds (the value offsets test blocks, see above) */
     if ((uint64_t)i >= (uint64_t)h->nx || (uint64_t)j >= (uint64_t)h->ny ||
         (uint64_t)k >= (uint64_t)h->nz)
         return -1;
-    if (h->kind == VDSL_GRID_DENSE)
-        return (i + (int64_t)h->nx * (j + (int64_t)h->ny * k)) * h->channels;
-    {
-        const int32_t lb = h->log2_block;
-        const int64_t m = ((int64_t)1 << lb) - 1;
-        const int64_t bi = i >> lb, bj = j >> lb, bk = k >> lb;
-        int32_t b;
-        if (h->kind == VDSL_GRID_SPARSE1) {
-            b = index[bi + (int64_t)h->bx * (bj + (int64_t)h->by * bk)];
-        } else {
-            const int32_t lt = h->log2_tile;
-            const int64_t tm = ((int64_t)1 << lt) - 1;
-            const int32_t t = index[(bi >> lt) + (int64_t)h->tx * ((bj >> lt) + (int64_t)h->ty * (bk >> lt))];
-            if (t < 0)
-                return -1;
-            b = index[h->ntop + ((int64_t)t << (3 * lt)) +
-                      ((bi & tm) | ((bj & tm) << lt) | ((bk & tm) << (2 * lt)))];
-        }
-        if (b < 0)
-            return -1;
-        return (((int64_t)b << (3 * lb)) + ((i & m) | ((j & m) << lb) | ((k & m) << (2 * lb)))) *
-               h->channels;
+    o = vdsl_grid_value_offset(h, index, i, j, k);
+    /* two-level: offsets inside data block 0 (the background block) mean "background" */
+    if (h->kind == VDSL_GRID_SPARSE2 && o < ((int64_t)h->channels << (3 * h->log2_block)))
+        return -1;
+    return o;
+}
+
+/* Per-kind lookups of channel c at voxel (i,j,k) (background where unallocated or outside); in a
+ * loop over one grid, call the kind's function (see the value offsets above). */
+#define VDSL_GRID_LOOKUP_KIND(KIND)                                                              \
+    VDSL_INLINE vdsl_real vdsl_grid_lookup_##KIND##_c(const VDSL_GLOBAL vdsl_grid_header *h,      \
+                                                      const VDSL_GLOBAL int32_t *index,          \
+                                                      const VDSL_GLOBAL vdsl_real *data,         \
+                                                      int64_t i, int64_t j, int64_t k, int c)    \
+    {                                                                                            \
+        const vdsl_real bg = h->background[c];                                                   \
+        const int64_t o = vdsl_grid_value_offset_##KIND(h, index, i, j, k);                      \
+        return o < 0 ? bg : data[o + c];                                                         \
+    }                                                                                            \
+    VDSL_INLINE vdsl_real vdsl_grid_lookup_##KIND(const VDSL_GLOBAL vdsl_grid_header *h,          \
+                                                  const VDSL_GLOBAL int32_t *index,              \
+                                                  const VDSL_GLOBAL vdsl_real *data,             \
+                                                  int64_t i, int64_t j, int64_t k)               \
+    {                                                                                            \
+        return vdsl_grid_lookup_##KIND##_c(h, index, data, i, j, k, 0);                          \
     }
+VDSL_GRID_LOOKUP_KIND(dense)
+VDSL_GRID_LOOKUP_KIND(sparse1)
+
+/* two-level: inside the grid the offset is never -1, so nothing is tested after the bounds
+ * (written out so the compiler need not prove o >= 0: one test and a select fewer) */
+VDSL_INLINE vdsl_real vdsl_grid_lookup_sparse2_c(const VDSL_GLOBAL vdsl_grid_header *h,
+                                                 const VDSL_GLOBAL int32_t *index,
+                                                 const VDSL_GLOBAL vdsl_real *data,
+                                                 int64_t i, int64_t j, int64_t k, int c)
+{
+    const int64_t tx = h->tx, ty = h->ty, tz = h->tz, ch = h->channels, ntop = h->ntop;
+    const int32_t lb = h->log2_block, lt = h->log2_tile;
+    const vdsl_real bg = h->background[c];
+    if (!vdsl_grid_sparse2_inside(tx, ty, tz, lb + lt, i, j, k))
+        return bg;
+    return data[vdsl_grid_sparse2_offset_in(index, ntop, tx, ty, lb, lt, ch, i, j, k) + c];
+}
+VDSL_INLINE vdsl_real vdsl_grid_lookup_sparse2(const VDSL_GLOBAL vdsl_grid_header *h,
+                                               const VDSL_GLOBAL int32_t *index,
+                                               const VDSL_GLOBAL vdsl_real *data,
+                                               int64_t i, int64_t j, int64_t k)
+{
+    return vdsl_grid_lookup_sparse2_c(h, index, data, i, j, k, 0);
 }
 
 /* Value of channel c at voxel (i,j,k) (background where unallocated or outside). */
@@ -133,7 +260,7 @@ VDSL_INLINE vdsl_real vdsl_grid_lookup_c(const VDSL_GLOBAL vdsl_grid_header *h,
                                          const VDSL_GLOBAL vdsl_real *data,
                                          int64_t i, int64_t j, int64_t k, int c)
 {
-    const int64_t o = vdsl_grid_offset(h, index, i, j, k);
+    const int64_t o = vdsl_grid_value_offset(h, index, i, j, k);
     return o < 0 ? h->background[c] : data[o + c];
 }
 
@@ -151,17 +278,34 @@ VDSL_INLINE int64_t vdsl_grid_clampi(int64_t i, int32_t n)
     return i < 0 ? 0 : (i >= n ? (int64_t)n - 1 : i);
 }
 
+/* The boundary rule on voxel indices: clamp moves them onto the edge, background leaves them
+   (out-of-range indices then read the background). */
+VDSL_INLINE void vdsl_grid_boundary(const VDSL_GLOBAL vdsl_grid_header *h, int boundary,
+                                    int64_t *i, int64_t *j, int64_t *k)
+{
+    if (boundary == VDSL_BOUNDARY_CLAMP) {
+        *i = vdsl_grid_clampi(*i, h->nx);
+        *j = vdsl_grid_clampi(*j, h->ny);
+        *k = vdsl_grid_clampi(*k, h->nz);
+    }
+}
+
 /* Offset of a voxel under a boundary rule. */
 VDSL_INLINE int64_t vdsl_grid_offset_b(const VDSL_GLOBAL vdsl_grid_header *h,
                                        const VDSL_GLOBAL int32_t *index,
                                        int64_t i, int64_t j, int64_t k, int boundary)
 {
-    if (boundary == VDSL_BOUNDARY_CLAMP) {
-        i = vdsl_grid_clampi(i, h->nx);
-        j = vdsl_grid_clampi(j, h->ny);
-        k = vdsl_grid_clampi(k, h->nz);
-    }
+    vdsl_grid_boundary(h, boundary, &i, &j, &k);
     return vdsl_grid_offset(h, index, i, j, k);
+}
+
+/* Value offset (vdsl_grid_value_offset) under a boundary rule; interpolation taps use it. */
+VDSL_INLINE int64_t vdsl_grid_value_offset_b(const VDSL_GLOBAL vdsl_grid_header *h,
+                                             const VDSL_GLOBAL int32_t *index,
+                                             int64_t i, int64_t j, int64_t k, int boundary)
+{
+    vdsl_grid_boundary(h, boundary, &i, &j, &k);
+    return vdsl_grid_value_offset(h, index, i, j, k);
 }
 
 /* Keeps a cell coordinate castable to int64 (NaN and far-away points land far outside). */
@@ -197,8 +341,8 @@ VDSL_INLINE void vdsl_grid_sample_linear_cell(const VDSL_GLOBAL vdsl_grid_header
     int64_t o[8];
     int n, c;
     for (n = 0; n < 8; n++)
-        o[n] = vdsl_grid_offset_b(h, index, i + (n & 1), j + ((n >> 1) & 1), k + ((n >> 2) & 1),
-                                  boundary);
+        o[n] = vdsl_grid_value_offset_b(h, index, i + (n & 1), j + ((n >> 1) & 1),
+                                        k + ((n >> 2) & 1), boundary);
     for (c = 0; c < h->channels; c++) {
         vdsl_real g[8];
         vdsl_real a0, a1, a2, a3, b0, b1;
@@ -277,7 +421,7 @@ VDSL_INLINE void vdsl_grid_sample_cell(const VDSL_GLOBAL vdsl_grid_header *h,
         for (b = 0; b < n2; b++) {
             const vdsl_real wyz = wy[b] * wz[d];
             for (a = 0; a < n2; a++) {
-                const int64_t o = vdsl_grid_offset_b(h, index, i + a, j + b, k + d, boundary);
+                const int64_t o = vdsl_grid_value_offset_b(h, index, i + a, j + b, k + d, boundary);
                 const vdsl_real w = wx[a] * wyz;
                 for (c = 0; c < h->channels; c++)
                     out[c] = VDSL_FMA(w, o < 0 ? h->background[c] : data[o + c], out[c]);
@@ -298,23 +442,22 @@ VDSL_INLINE void vdsl_grid_sample(const VDSL_GLOBAL vdsl_grid_header *h,
     vdsl_grid_sample_cell(h, index, data, c[0], c[1], c[2], order, boundary, out);
 }
 
-/* Gradient by central differences of order fd_order (eq. 4.28) of the order-`order`
- * interpolant, at world (x,y,z). out[axis*channels + c] = d(channel c)/d(axis). */
-VDSL_INLINE void vdsl_grid_gradient(const VDSL_GLOBAL vdsl_grid_header *h,
-                                    const VDSL_GLOBAL int32_t *index,
-                                    const VDSL_GLOBAL vdsl_real *data,
-                                    vdsl_real x, vdsl_real y, vdsl_real z,
-                                    int fd_order, int order, int boundary, vdsl_real *out)
+/* Gradient in cell units (d/dc, one cell per unit) by central differences of order fd_order
+ * (eq. 4.28 with a step of one cell) of the order-`order` interpolant, at cell coordinate c0.
+ * out[axis*channels + c]. Rectangular gradients scale it by 1/voxel_size, frustum gradients
+ * multiply it by the mapping's Jacobian. */
+VDSL_INLINE void vdsl_grid_gradient_cell(const VDSL_GLOBAL vdsl_grid_header *h,
+                                         const VDSL_GLOBAL int32_t *index,
+                                         const VDSL_GLOBAL vdsl_real *data, const vdsl_real *c0,
+                                         int fd_order, int order, int boundary, vdsl_real *out)
 {
-    vdsl_real c0[3], cp[3], cm[3], fp[VDSL_MAX_CHANNELS], fm[VDSL_MAX_CHANNELS],
-        acc[VDSL_MAX_CHANNELS];
+    vdsl_real cp[3], cm[3], fp[VDSL_MAX_CHANNELS], fm[VDSL_MAX_CHANNELS], acc[VDSL_MAX_CHANNELS];
     int axis, n, c, base;
     if (fd_order < 1)
         fd_order = 1;
     if (fd_order > VDSL_MAX_FD_ORDER)
         fd_order = VDSL_MAX_FD_ORDER;
     base = VDSL_FD_OFFSET(fd_order);
-    vdsl_grid_world_to_cell(h, x, y, z, c0);
     for (axis = 0; axis < 3; axis++) {
         for (c = 0; c < h->channels; c++)
             acc[c] = 0;
@@ -330,8 +473,25 @@ VDSL_INLINE void vdsl_grid_gradient(const VDSL_GLOBAL vdsl_grid_header *h,
                 acc[c] = VDSL_FMA(alpha, fp[c] - fm[c], acc[c]);
         }
         for (c = 0; c < h->channels; c++)
-            out[axis * h->channels + c] = acc[c] * h->inv_voxel_size[axis];
+            out[axis * h->channels + c] = acc[c];
     }
+}
+
+/* Gradient by central differences of order fd_order (eq. 4.28) of the order-`order`
+ * interpolant, at world (x,y,z). out[axis*channels + c] = d(channel c)/d(axis). */
+VDSL_INLINE void vdsl_grid_gradient(const VDSL_GLOBAL vdsl_grid_header *h,
+                                    const VDSL_GLOBAL int32_t *index,
+                                    const VDSL_GLOBAL vdsl_real *data,
+                                    vdsl_real x, vdsl_real y, vdsl_real z,
+                                    int fd_order, int order, int boundary, vdsl_real *out)
+{
+    vdsl_real c0[3];
+    int axis, c;
+    vdsl_grid_world_to_cell(h, x, y, z, c0);
+    vdsl_grid_gradient_cell(h, index, data, c0, fd_order, order, boundary, out);
+    for (axis = 0; axis < 3; axis++)
+        for (c = 0; c < h->channels; c++)
+            out[axis * h->channels + c] *= h->inv_voxel_size[axis];
 }
 
 /* ---------------------------------------------------------------------------------------------
@@ -401,6 +561,79 @@ VDSL_INLINE void vdsl_frustum_sample(const VDSL_GLOBAL vdsl_frustum *f,
         vdsl_frustum_world_to_cell(f, x, y, z, c);
     }
     vdsl_grid_sample_cell(h, index, data, c[0], c[1], c[2], order, boundary, out);
+}
+
+/* Jacobian of eq. 4.5's world -> cell map at world (x,y,z) in front of the camera:
+ * J[3*a + d] = d c_a / d x_d. With d = x - eye, s = n.d, u = (d.u_C)/s, v = (d.v_C)/s (n is
+ * orthogonal to u_C and v_C): du/dx = (u_C - u n)/s, dv/dx = (v_C - v n)/s, d|d|/dx = d/|d|, so
+ * dc_x/dx = N_x/(2 tan) du/dx, dc_y/dx = N_y a/(2 tan) dv/dx, dc_z/dx = N_z/(far - near) d/|d|.
+ * Returns 0 (J zeroed) behind the camera (s <= 0), where samples are constant. */
+VDSL_INLINE int vdsl_frustum_jacobian(const VDSL_GLOBAL vdsl_frustum *f,
+                                      vdsl_real x, vdsl_real y, vdsl_real z, vdsl_real *J)
+{
+    const vdsl_real dx = x - f->eye[0], dy = y - f->eye[1], dz = z - f->eye[2];
+    const vdsl_real s = VDSL_FMA(f->n[0], dx, VDSL_FMA(f->n[1], dy, f->n[2] * dz));
+    vdsl_real inv_s, u, v, inv_dist, ku, kv, kz;
+    int d;
+    if (!(s > 0)) {
+        for (d = 0; d < 9; d++)
+            J[d] = 0;
+        return 0;
+    }
+    inv_s = (vdsl_real)1 / s;
+    u = VDSL_FMA(dx, f->u[0], VDSL_FMA(dy, f->u[1], dz * f->u[2])) * inv_s;
+    v = VDSL_FMA(dx, f->v[0], VDSL_FMA(dy, f->v[1], dz * f->v[2])) * inv_s;
+    inv_dist = (vdsl_real)1 / VDSL_SQRT(VDSL_FMA(dx, dx, VDSL_FMA(dy, dy, dz * dz)));
+    ku = (vdsl_real)0.5 * f->res[0] * f->inv_tan_half_fov * inv_s;
+    kv = (vdsl_real)0.5 * f->res[1] * f->aspect * f->inv_tan_half_fov * inv_s;
+    kz = f->res[2] * f->inv_depth * inv_dist;
+    for (d = 0; d < 3; d++) {
+        J[d] = ku * (f->u[d] - u * f->n[d]);
+        J[3 + d] = kv * (f->v[d] - v * f->n[d]);
+    }
+    J[6] = kz * dx;
+    J[7] = kz * dy;
+    J[8] = kz * dz;
+    return 1;
+}
+
+/* World-space gradient of a frustum grid's order-`order` field at world (x,y,z): the chain
+ * rule grad_x f = J^T grad_c f, with grad_c f the order-fd_order central difference of eq. 4.28
+ * taken in cell coordinates (step one cell, as for rectangular grids) and J the exact Jacobian
+ * of the mapping (vdsl_frustum_jacobian). out[axis*channels + c]. Zero behind the camera. The
+ * Jacobian entries and the products are capped at +-1e30 so that points at the eye's plane
+ * (J ~ 1/s) give large finite values, never Inf or 0*Inf = NaN. */
+#define VDSL_FRUSTUM_GRAD_CAP ((vdsl_real)1e30)
+VDSL_INLINE vdsl_real vdsl_frustum_cap(vdsl_real v)
+{
+    return v > VDSL_FRUSTUM_GRAD_CAP ? VDSL_FRUSTUM_GRAD_CAP
+                                     : (v < -VDSL_FRUSTUM_GRAD_CAP ? -VDSL_FRUSTUM_GRAD_CAP : v);
+}
+VDSL_INLINE void vdsl_frustum_gradient(const VDSL_GLOBAL vdsl_frustum *f,
+                                       const VDSL_GLOBAL vdsl_grid_header *h,
+                                       const VDSL_GLOBAL int32_t *index,
+                                       const VDSL_GLOBAL vdsl_real *data,
+                                       vdsl_real x, vdsl_real y, vdsl_real z,
+                                       int fd_order, int order, int boundary, vdsl_real *out)
+{
+    vdsl_real J[9], c0[3], gc[3 * VDSL_MAX_CHANNELS];
+    int d, a, c;
+    if (!vdsl_frustum_jacobian(f, x, y, z, J)) {
+        for (d = 0; d < 3 * h->channels; d++)
+            out[d] = 0;
+        return;
+    }
+    for (d = 0; d < 9; d++)
+        J[d] = vdsl_frustum_cap(J[d]);
+    vdsl_frustum_world_to_cell(f, x, y, z, c0);
+    vdsl_grid_gradient_cell(h, index, data, c0, fd_order, order, boundary, gc);
+    for (d = 0; d < 3; d++)
+        for (c = 0; c < h->channels; c++) {
+            vdsl_real acc = 0;
+            for (a = 0; a < 3; a++)
+                acc += vdsl_frustum_cap(gc[a * h->channels + c] * J[3 * a + d]);
+            out[d * h->channels + c] = acc;
+        }
 }
 
 #endif

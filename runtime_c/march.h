@@ -66,7 +66,14 @@
  *    Fields marked "derived" are filled by vdsl_prepare_params() (host C, double precision).
  *
  * 3. Entry points (C): see the prototypes at the end of this header.  OpenCL: kernels
- *    vdsl_render_kernel and vdsl_dsm_kernel in kernels/march.cl.
+ *    vdsl_render_kernel, vdsl_dsm_advance_kernel and vdsl_dsm_resample_kernel in
+ *    kernels/march.cl.
+ *
+ * 4. Deep shadow maps (seed 3.3, eqs. 3.29-3.30): per DSM light, integrated density on a
+ *    block-sparse vertex grid (dsm_* fields), built once before the primary march by rays
+ *    from the light, one set per cube face around it (vdsl_dsm_face), marched plane by plane
+ *    through the grid's vertex planes with their running integrals resampled bilinearly into
+ *    each plane's vertices: O(texels x planes), not O(vertices x march length).
  * ------------------------------------------------------------------------------------------
  */
 #ifndef VDSL_MARCH_H
@@ -151,14 +158,18 @@ typedef struct vdsl_render_params {
     float light_pos[VDSL_MAX_LIGHTS][4];
     float light_color[VDSL_MAX_LIGHTS][4];
     int32_t light_shadow[VDSL_MAX_LIGHTS];    /* VDSL_SHADOW_* (used if VDSL_LIGHT_SHADOW is default) */
-    /* per light: dense DSM (integrated density, eq. 3.29) on a vertex grid
-       x(i,j,k) = dsm_lo + dsm_voxel * (i,j,k), 0 <= i < dims[0] ...; stored at
-       dsm[dsm_offset + (k * dims[1] + j) * dims[0] + i].  dims[0] == 0: no DSM built (a DSM
-       light then falls back to the secondary march). */
+    /* per light: deep shadow map (integrated density, eq. 3.29) on the vertex grid
+       x(i,j,k) = dsm_lo + dsm_voxel * (i,j,k), 0 <= i < dsm_dims[0] ..., stored block-sparse
+       in one buffer of 4-byte words (the `dsm` store): 8^3-vertex blocks; the int32 block
+       index (entry bi + bx*(bj + by*bk), bx = ceil(dims[0]/8), ...; -1 = not allocated, reads
+       0) at word dsm_offset[l]; block b's floats at word dsm_data[l] + 512*b, vertex
+       (i&7) + 8*((j&7) + 8*(k&7)).  dims[0] == 0: no DSM (a DSM light then falls back to the
+       secondary march).  docs/marcher.md section 7. */
     float dsm_lo[VDSL_MAX_LIGHTS][4];
     float dsm_voxel[VDSL_MAX_LIGHTS];
     int32_t dsm_dims[VDSL_MAX_LIGHTS][4];
-    uint32_t dsm_offset[VDSL_MAX_LIGHTS];
+    uint32_t dsm_offset[VDSL_MAX_LIGHTS];    /* word offset of the block index */
+    uint32_t dsm_data[VDSL_MAX_LIGHTS];      /* word offset of block 0 */
     /* derived (vdsl_prepare_params) */
     float cam_n[4];          /* unit n_C */
     float cam_u[4];          /* unit u_C = n_C x v_C  (right; the contract's orientation) */
@@ -179,6 +190,24 @@ typedef struct vdsl_render_stats {
     float first_nan[4];      /* location of the first NaN density seen (xyz), w = 1 if set */
 } vdsl_render_stats;
 
+#define VDSL_DSM_LOG2B 3                   /* DSM blocks: 8^3 vertices */
+#define VDSL_DSM_B (1 << VDSL_DSM_LOG2B)
+
+/* One cube face of a light's DSM build (vdsl_dsm_faces fills them on the host): the
+   vertices x whose offset d = x - L has dominant axis `axis` (ties: lowest axis) with
+   sign(d_axis) = sign, id = 2*axis + (sign > 0).  Rays from L through the texels
+   (u, v) = (u0 + i du, v0 + j dv), 0 <= i < nu, 0 <= j < nv, i.e. along
+   sign*e_axis + u*e_b + v*e_c (b = axis_b < c = axis_c the other axes), cross the vertex
+   planes k = k_first + q*sign, 0 <= q < nplanes (nearest the light first; k_last the
+   farthest).  Flat POD of 4-byte fields, identical in C and OpenCL C. */
+typedef struct vdsl_dsm_face {
+    int32_t light, id, axis, sign, axis_b, axis_c;
+    int32_t nu, nv;
+    int32_t k_first, k_last, nplanes;
+    float u0, du, v0, dv;
+    int32_t pad;
+} vdsl_dsm_face;
+
 #ifndef VDSL_OPENCL
 /* Fill the derived fields; call after setting the inputs, before rendering. */
 void vdsl_prepare_params(vdsl_render_params *p);
@@ -188,19 +217,25 @@ int32_t vdsl_stats_size(void);
 int32_t vdsl_check_params(const vdsl_render_params *p);
 /* Render rows [y0, y1) (row 0 is the top of the image) into rgba (width*height*4 floats,
    premultiplied, alpha = 1 - T).  scene: the opaque VDSL_SCENE_DATA_T pointer (may be NULL);
-   dsm: the DSM storage (may be NULL: DSM lights fall back to the secondary march); stats may be
-   NULL; otherwise it is ACCUMULATED into (zero it first).  Thread-safe for disjoint rows. */
+   dsm: the DSM store (4-byte words: int32 block indices and float data, see dsm_offset; may
+   be NULL: DSM lights fall back to the secondary march); stats may be NULL; otherwise it is
+   ACCUMULATED into (zero it first).  Thread-safe for disjoint rows. */
 void vdsl_render_rows_ex(const vdsl_render_params *p, const void *scene, const float *dsm,
                          int32_t y0, int32_t y1, float *rgba, vdsl_render_stats *stats);
 void vdsl_render_rows(const vdsl_render_params *p, int32_t y0, int32_t y1, float *rgba);
-/* Build DSM vertices [i0, i1) (flat index within light's grid) of light `light` into
-   dsm + dsm_offset[light].  Thread-safe for disjoint ranges. */
-void vdsl_dsm_build(const vdsl_render_params *p, const void *scene, int32_t light,
-                    int64_t i0, int64_t i1, float *dsm, vdsl_render_stats *stats);
-/* The same for the listed vertices only (the others are left as they are: the caller knows
-   they are never looked up, e.g. where the density is zero around them). */
-void vdsl_dsm_build_list(const vdsl_render_params *p, const void *scene, int32_t light,
-                         int64_t n, const int64_t *vertices, float *dsm, vdsl_render_stats *stats);
+/* The DSM build (docs/marcher.md section 7): vdsl_dsm_faces fills out[0..n) (n <= 6
+   returned) with the faces of light l; vdsl_dsm_build_face marches the rays of texel rows
+   [j0, j1] of one face (cell rows [j0, j1)) and writes the vertices of those cells into the
+   allocated blocks of `store` (index set up, data zeroed by the caller).  Thread-safe for
+   disjoint row ranges; cost O(texels x planes) per face.  0 on success. */
+int32_t vdsl_dsm_faces(const vdsl_render_params *p, int32_t l, vdsl_dsm_face *out);
+int32_t vdsl_dsm_build_face(const vdsl_render_params *p, const void *scene,
+                            const vdsl_dsm_face *f, int32_t j0, int32_t j1, float *store,
+                            vdsl_render_stats *stats);
+void vdsl_test_dsm_lookup(const vdsl_render_params *p, const float *store, int32_t l,
+                          int64_t n, const float *pts, float *out);
+void vdsl_test_shadow_integral(const vdsl_render_params *p, const void *scene, int32_t l,
+                               int64_t n, const float *pts, float *out);
 /* Test helpers (used by tests/runtime): */
 int32_t vdsl_test_ray_box(const float lo[3], const float hi[3], const float o[3],
                           const float d[3], float t[2]);

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 
 from .errors import NOWHERE, VolRenderError
 from .ir import build as B
@@ -18,6 +19,12 @@ from .ir.evaluate import interval
 from .ir.fieldvalue import FieldValue
 from .ir.node import VARS
 from .ir.simplify import simplify
+
+
+class GridWarning(UserWarning):
+    """A stamped field returned NaN, Inf or |v| > 1e30 somewhere; the grid stores the background
+    (NaN) or +-1e30 instead (docs/stability.md)."""
+
 
 _cache: dict[tuple, int] = {}
 STAMP_SECONDS = [0.0]   # time spent stamping in this process (vdslc render --stats: "stamp")
@@ -60,10 +67,16 @@ def _stamp_component(node, spec, lo, hi, blend, kind_label):
             tally["decided"] += 1
         return float(ilo[0]), float(ihi[0])
 
+    from .runtime.grid import nonfinite_replaced
+    replaced = nonfinite_replaced()
     t0 = time.perf_counter()
     grid.stamp(exe.address("vdsl_stamp"), (lo, hi), blend=BLEND_NAMES[blend.mode],
                alpha=blend.alpha if blend.alpha is not None else 0.5, interval=bounds_over)
     STAMP_SECONDS[0] += time.perf_counter() - t0
+    replaced = nonfinite_replaced() - replaced
+    if replaced:
+        warnings.warn(f"stamp(): {replaced} grid value(s) were NaN, Inf or beyond +-1e30 and were "
+                      f"stored as the background (NaN) or +-1e30", GridWarning, stacklevel=3)
     grid._exe = exe  # keep the stamped code alive with the grid
     data = grid.data
     vlo = float(min(0.0, data.min())) if data.size else 0.0

@@ -140,7 +140,7 @@ class Program:
     def emit_scene(self, target: str = "c", precision: str = "float32") -> str:
         """The scene's kernels: the prelude the marcher (runtime_c/march.c) is compiled with, for
         C and OpenCL; for LLVM, the volumes' density/colour/emission entries."""
-        from .scene_codegen import lower_volumes, prelude
+        from .scene_codegen import frame_volumes, prelude
         if target in ("c", "opencl"):
             text, _ = prelude(self, target, precision)
             main = '#include "march.c"' if target == "c" else '#include "march.cl"'
@@ -149,7 +149,7 @@ class Program:
         if target == "llvm":
             from .codegen.llvm import emit_llvm
             firs = []
-            for i, (d, c, e) in enumerate(lower_volumes(self)):
+            for i, (d, c, e) in enumerate(frame_volumes(self)[0]):
                 firs.append(FieldIR(f"vol{i}_density", "scalar", d.comps, None))
                 firs.append(FieldIR(f"vol{i}_color", "color", c.comps, None))
                 if e is not None:

@@ -17,7 +17,8 @@ import numpy as np
 
 from .errors import NOWHERE, VolRenderError
 from .runtime import march as M
-from .scene_codegen import lower_volumes, prelude
+from .scene_codegen import frame_volumes, prelude
+from .scene_frame import objects_to_frame, scene_origin, volume_boxes
 
 _scenes: dict[tuple, object] = {}
 
@@ -54,18 +55,11 @@ def scene_objects(prog, width=None, height=None):
     if w <= 0 or h <= 0:
         raise _error(prog, f"the image must have a positive size, got {w}x{h}", r.span)
     vols = []
-    dens = lower_volumes(prog)
-    from .bounds import infer_bounds
-    for v, (d, _, _) in zip(c.volumes, dens):
-        if v.bounds is not None:
-            lo, hi = v.bounds.lo, v.bounds.hi
-        else:
-            b = infer_bounds(d.s)
-            if b is None:
-                raise _error(prog, f"volume {v.name}: its density has no finite bound that vdsl can "
-                                   f"prove; give one with bounds = aabb(lo, hi)", v.span)
-            lo, hi = b
-        vols.append(M.Volume(lo, hi))
+    for v, b in zip(c.volumes, volume_boxes(prog)):
+        if b is None:
+            raise _error(prog, f"volume {v.name}: its density has no finite bound that vdsl can "
+                               f"prove; give one with bounds = aabb(lo, hi)", v.span)
+        vols.append(M.Volume(*b))
     lights = [M.Light(l.position, l.color, l.shadow.kind, l.shadow.voxel) for l in c.lights]
     phase = {"isotropic": ("isotropic",), "hg": ("hg", r.phase.g), "ff": ("ff", r.phase.mu, r.phase.n)}[r.phase.kind]
     camera = M.Camera(eye=cam.eye, look_at=cam.look_at, up=cam.up, fov=cam.fov,
@@ -74,6 +68,8 @@ def scene_objects(prog, width=None, height=None):
     settings = M.RenderSettings(width=w, height=h, step=r.step, kappa=r.kappa,
                                 threshold=r.threshold, phase=phase, shadow_step=r.shadow_step,
                                 frame=int(prog.params.get("frame", 0)))
+    # the marcher works in the scene frame, like the prelude's fields (vdsl/scene_frame.py)
+    camera, vols, lights, settings = objects_to_frame(camera, vols, lights, settings, scene_origin(prog))
     return camera, vols, lights, settings
 
 
@@ -100,29 +96,27 @@ def compile_scene(prog, backend: str = "c", precision: str = "float32", threads:
     return scene, eff
 
 
-DSM_BLOCK = 8
-
-
-def dsm_vertices_needed(prog, vols, params) -> dict:
-    """Per DSM light, the vertices a lookup can reach: those of 8³-vertex blocks where interval
-    analysis of some volume's density (inside its box) allows a positive value, dilated by one
-    block. A DSM is looked up only where density is positive, and trilinear lookups there read
-    the vertices of the cell, so the other vertices are never read and are not built."""
+def dsm_blocks_needed(prog, vols, params) -> dict:
+    """Per DSM light, the 8³-vertex blocks a lookup can reach, as a bool mask [bi, bj, bk]
+    (march.dsm_store allocates only those): blocks where interval analysis of some volume's
+    density (inside its box, over the cells touching the block's vertices) allows a positive
+    value, dilated by one block. A DSM is looked up only at samples with positive density and
+    trilinear lookups there read the vertices of the sample's cell, so the other blocks are
+    never read (unallocated blocks read 0). The dilation covers samples whose own density is
+    0 but whose step's mean is not (linear and sampled transmittance) up to 8 voxels away."""
     import itertools
 
     from .ir.evaluate import interval
-    dens = [d.s for d, _, _ in lower_volumes(prog)]
+    dens = [d.s for d, _, _ in frame_volumes(prog)[0]]   # vols and params are in the frame
+    B = M.DSM_BLOCK
     out = {}
-    for l in range(params.num_lights):
-        if params.light_shadow[l] != M.SHADOW["dsm"] or params.dsm_dims[l][0] == 0:
-            continue
+    for l in M.dsm_lights(params):
         lo = np.array(params.dsm_lo[l][:3], float)
         h = float(params.dsm_voxel[l])
-        dims = np.array(params.dsm_dims[l][:3], np.int64)
-        nb = -(-dims // DSM_BLOCK)
+        nb = M.dsm_block_dims(params, l)
         b = np.stack(np.meshgrid(*[np.arange(n) for n in nb], indexing="ij"), -1).reshape(-1, 3)
-        blo = lo + (b * DSM_BLOCK - 1) * h
-        bhi = lo + (b * DSM_BLOCK + DSM_BLOCK) * h
+        blo = lo + (b * B - 1) * h
+        bhi = lo + (b * B + B) * h
         keep = np.zeros(len(b), bool)
         for node, v in zip(dens, vols):
             vlo, vhi = np.maximum(blo, v.lo), np.minimum(bhi, v.hi)
@@ -135,13 +129,7 @@ def dsm_vertices_needed(prog, vols, params) -> dict:
         dil = grid.copy()
         for d in itertools.product((-1, 0, 1), repeat=3):
             dil |= np.roll(grid, d, axis=(0, 1, 2)) & _inside_after_roll(grid.shape, d)
-        blocks = np.argwhere(dil)
-        if len(blocks) == dil.size:
-            continue   # everything is needed: build it all
-        offs = np.stack(np.meshgrid(*[np.arange(DSM_BLOCK)] * 3, indexing="ij"), -1).reshape(-1, 3)
-        vert = (blocks[:, None, :] * DSM_BLOCK + offs[None]).reshape(-1, 3)
-        vert = vert[np.all(vert < dims, axis=1)]
-        out[l] = (vert[:, 2] * dims[1] + vert[:, 1]) * dims[0] + vert[:, 0]
+        out[l] = dil
     return out
 
 
@@ -203,7 +191,7 @@ def render(prog, backend: str = "c", width: int | None = None, height: int | Non
     data = getattr(scene, "scene_data", None)
     with _progress_bar(settings.height, progress) as bar:
         img = scene.render(camera, vols, lights, settings, scene_data=data, report=False,
-                           progress=bar, dsm_needed=lambda p: dsm_vertices_needed(prog, vols, p))
+                           progress=bar, dsm_needed=lambda p: dsm_blocks_needed(prog, vols, p))
     st = img.stats
     timings.add("dsm", st.dsm_seconds)
     timings.add("march", st.render_seconds)
@@ -248,7 +236,8 @@ def render_region(prog, y0: int, y1: int, x0: int = 0, x1: int | None = None,
 
     The pixels are bit for bit those of the whole-frame render: the same parameters (image
     size, camera, jitter key = pixel index in the whole image, frame and seed) reach the
-    marcher, and the DSMs are rebuilt in full (each vertex is computed independently). The C
+    marcher, and the DSMs are rebuilt from the same parameters (a vertex's value depends only
+    on the light's face lattices, not on how the build is split into bands or threads). The C
     marcher renders whole rows (vdsl_render_rows_ex), so a rectangle renders its rows and
     keeps its columns; the OpenCL scene renders the whole frame and crops."""
     if quality is not None:
@@ -265,11 +254,13 @@ def render_region(prog, y0: int, y1: int, x0: int = 0, x1: int | None = None,
     scene, eff = compile_scene(prog, backend, precision, threads)
     data = getattr(scene, "scene_data", None)
     if not isinstance(scene, M.CScene):
-        img = scene.render(camera, vols, lights, settings, scene_data=data, report=False)
+        img = scene.render(camera, vols, lights, settings, scene_data=data, report=False,
+                           dsm_needed=lambda p: dsm_blocks_needed(prog, vols, p))
         rgba = img.rgba[y0:y1, x0:x1]
         stats = img.stats
     else:
-        rgba, stats = _c_rows(scene, camera, vols, lights, settings, data, y0, y1, threads)
+        rgba, stats = _c_rows(scene, camera, vols, lights, settings, data, y0, y1, threads,
+                              dsm_needed=lambda p: dsm_blocks_needed(prog, vols, p))
         rgba = rgba[:, x0:x1]
     from .image import Image
     out = Image(np.ascontiguousarray(rgba),
@@ -283,8 +274,9 @@ _dsms: "OrderedDict[tuple, tuple]" = OrderedDict()   # DSMs of the last regions'
 _DSM_KEEP = 4
 
 
-def _c_rows(scene, camera, vols, lights, settings, data, y0, y1, threads):
-    """Rows [y0, y1) of the C marcher's image: (y1 - y0, W, 4) float32, and RenderStats."""
+def _c_rows(scene, camera, vols, lights, settings, data, y0, y1, threads, dsm_needed=None):
+    """Rows [y0, y1) of the C marcher's image: (y1 - y0, W, 4) float32, and RenderStats.
+    dsm_needed: callable(params) -> DSM block masks (dsm_blocks_needed), or None for all."""
     scene._check(vols, lights)
     params, ndsm = M.make_params(camera, vols, lights, settings)
     stats = M.RenderStats()
@@ -292,17 +284,21 @@ def _c_rows(scene, camera, vols, lights, settings, data, y0, y1, threads):
     dsm_ptr = None
     if ndsm:
         # the tiles of one frame share its DSMs: keep the last few built in this process
+        # (keyed before dsm_store sets the offsets; those follow from the same inputs)
         key = (id(scene), bytes(params), None if data is None else hash(np.asarray(data).tobytes()))
         hit = _dsms.get(key)
         if hit is not None:
             _dsms.move_to_end(key)
-            dsm = hit[0]
+            dsm, offsets = hit[0], hit[2]
+            params.dsm_offset[:], params.dsm_data[:] = offsets
         else:
-            dsm, sts = scene.build_dsm(params, ndsm, data)
+            blocks = dsm_needed(params) if dsm_needed else None
+            dsm, nblocks, sts = scene.build_dsm(params, data, blocks)
             for st in sts:
                 stats.merge(st)
-            _dsms[key] = (dsm, scene)          # the scene is kept so that id(scene) stays unique
-            while len(_dsms) > _DSM_KEEP:
+                stats.dsm_samples += st.samples
+            _dsms[key] = (dsm, scene, (list(params.dsm_offset), list(params.dsm_data)))
+            while len(_dsms) > _DSM_KEEP:   # the scene is kept so that id(scene) stays unique
                 _dsms.popitem(last=False)
         dsm_ptr = dsm.ctypes.data
     t1 = time.perf_counter()
@@ -311,4 +307,5 @@ def _c_rows(scene, camera, vols, lights, settings, data, y0, y1, threads):
     for st in cst:
         stats.merge(st)
     stats.dsm_seconds, stats.render_seconds = t1 - t0, time.perf_counter() - t1
+    stats.to_world(settings.origin)
     return rows, stats

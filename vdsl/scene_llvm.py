@@ -11,7 +11,7 @@ import numpy as np
 from .backends.llvm_jit import LLVMLibrary
 from .codegen.emit import FieldIR
 from .runtime import march as M
-from .scene_codegen import lower_volumes, switches
+from .scene_codegen import frame_volumes, switches
 from .scene_effects import derive
 
 _CALL = ("  VDSL_REAL p[3] = {{x, y, z}};\n"
@@ -36,7 +36,7 @@ def prelude(eff, precision: str) -> str:
 
 
 def compile_llvm_scene(prog, precision: str, threads: int):
-    vols = lower_volumes(prog)
+    vols, _ = frame_volumes(prog)
     eff = derive(prog, vols)
     fields = []
     for i, (dens, col, emi) in enumerate(vols):

@@ -208,8 +208,80 @@ static void test_frustum(void)
     }
 }
 
+/* The per-kind lookups equal the generic ones and the stored values, in and out of range, in
+ * allocated and empty blocks and tiles (tile 2 with blocks 4: some tiles stay empty). */
+static void test_per_kind_lookups(void)
+{
+    int kk, c;
+    for (kk = 0; kk < 3; kk++) {
+        vdsl_real bg[4] = {-1, -2, -3, -4};
+        vdsl_grid *g = vdsl_grid_create(KINDS[kk], 37, 21, 19, 4, 4, 2, bg, NULL, NULL);
+        int64_t i, j, k, n = 0;
+        CHECK(g != NULL);
+        if (!g) continue;
+        for (k = 0; k < 19; k += 3)
+            for (j = 0; j < 21; j += 5)
+                for (i = 0; i < 20; i += 2) {
+                    vdsl_real v[4] = {(vdsl_real)i, (vdsl_real)j, (vdsl_real)k, (vdsl_real)(i + j + k)};
+                    CHECK(vdsl_grid_set(g, i, j, k, v) == VDSL_OK);
+                }
+        for (k = -2; k < 21; k++)
+            for (j = -2; j < 23; j++)
+                for (i = -2; i < 39; i++)
+                    for (c = 0; c < 4; c++) {
+                        const int set = i >= 0 && i < 20 && i % 2 == 0 && j >= 0 && j < 21 &&
+                                        j % 5 == 0 && k >= 0 && k < 19 && k % 3 == 0;
+                        const vdsl_real want = !set ? bg[c] : (c == 0 ? (vdsl_real)i : c == 1 ? (vdsl_real)j
+                                                               : c == 2 ? (vdsl_real)k : (vdsl_real)(i + j + k));
+                        const vdsl_real gen = vdsl_grid_lookup_c(&g->h, g->index, g->data, i, j, k, c);
+                        const vdsl_real kind = KINDS[kk] == VDSL_GRID_SPARSE2
+                                                   ? vdsl_grid_lookup_sparse2_c(&g->h, g->index, g->data, i, j, k, c)
+                                               : KINDS[kk] == VDSL_GRID_SPARSE1
+                                                   ? vdsl_grid_lookup_sparse1_c(&g->h, g->index, g->data, i, j, k, c)
+                                                   : vdsl_grid_lookup_dense_c(&g->h, g->index, g->data, i, j, k, c);
+                        n += gen != want || kind != want;
+                        /* vdsl_grid_offset: -1 outside and in empty blocks (two-level: never
+                         * an offset into the background block), a real offset for set voxels */
+                        if (c == 0) {
+                            const int64_t o = vdsl_grid_offset(&g->h, g->index, i, j, k);
+                            const int out = i < 0 || j < 0 || k < 0 || i >= 37 || j >= 21 || k >= 19;
+                            n += (out && o != -1) || (set && o < 0);
+                            if (KINDS[kk] == VDSL_GRID_SPARSE2)
+                                n += o >= 0 && o < 4 * 64;
+                        }
+                    }
+        CHECK(n == 0);
+        vdsl_grid_destroy(g);
+    }
+}
+
+/* Two-level growth keeps slot 0 (the empty tile) and data block 0 (the background block)
+ * untouched, whatever is allocated. */
+static void test_two_level_shared_slots(void)
+{
+    vdsl_real bg = 7, v = 1;
+    vdsl_grid *g = vdsl_grid_create(VDSL_GRID_SPARSE2, 64, 64, 64, 1, 4, 2, &bg, NULL, NULL);
+    int64_t e, i;
+    const int64_t T3 = 8, B3 = 64;
+    for (i = 0; i < 64; i += 3)
+        CHECK(vdsl_grid_set(g, i, (i * 7) % 64, (i * 13) % 64, &v) == VDSL_OK);
+    CHECK(g->h.index_len == g->h.ntop + (g->h.ntiles + 1) * T3);
+    CHECK(g->h.data_len == (g->h.nblocks + 1) * B3);
+    for (e = 0; e < T3; e++)
+        CHECK(g->index[g->h.ntop + e] == 0);
+    for (e = 0; e < B3; e++)
+        CHECK(g->data[e] == bg);
+    for (e = 0; e < g->h.ntop; e++)
+        CHECK(g->index[e] >= 0 && g->index[e] <= g->h.ntiles);
+    for (e = g->h.ntop; e < g->h.index_len; e++)
+        CHECK(g->index[e] >= 0 && g->index[e] <= g->h.nblocks);
+    vdsl_grid_destroy(g);
+}
+
 int main(void)
 {
+    test_per_kind_lookups();
+    test_two_level_shared_slots();
     test_set_get();
     test_float4();
     test_huge();

@@ -5,7 +5,6 @@ import numpy as np
 import pytest
 
 import vdsl
-from vdsl.ir.node import topo_order
 
 from .test_agreement import RTOL, assert_close, magnitude
 
@@ -26,11 +25,6 @@ def _fields():
 def test_example_field_agrees(path, name, backend):
     prog = vdsl.load(path)
     ref = prog.field(name, backend="numpy")
-    gridded = any(n.op in ("gridsample", "gridgrad") for n in topo_order(list(ref.ir.value)))
-    if gridded and backend == "opencl":   # a stated limitation, with a clear error
-        with pytest.raises(vdsl.VolError, match="opencl backend cannot"):
-            prog.field(name, backend=backend, precision="float64")(PTS)
-        return
     got = prog.field(name, backend=backend, precision="float64")
     n = len(PTS)
     assert_close(got(PTS).reshape(n, -1), ref(PTS).reshape(n, -1), magnitude(ref.ir.value, PTS),

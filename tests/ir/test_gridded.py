@@ -72,10 +72,40 @@ def test_stamp_without_finite_bounds_asks_for_them():
         vdsl.loads("scalar g = stamp(x.x)").field("g", backend="numpy")
 
 
-def test_opencl_refuses_gridded_fields_clearly():
-    with pytest.raises(vdsl.VolError, match="opencl backend cannot"):
-        prog("x.x").field("g", backend="opencl")(INSIDE)
-    assert any(n.op == "gridsample" for n in topo_order(list(prog("x.x").ir("g").value)))
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+def test_opencl_samples_the_grid_as_c_does(precision):
+    """Grids reach OpenCL kernels as buffers and the same lookups (grid_lookup.h): the same
+    float32 samples as C bit for bit, values, FD gradients and Hessians;
+    and within the agreement bound of the reference's own grid reads."""
+    pr = prog("sin(3 * x.x) * cos(2 * x.y) + x.z", interp=2, fd_order=2)
+    pts = RNG.uniform(-1.2, 1.2, size=(301, 3)).astype(np.float32).astype(np.float64)
+    assert any(n.op == "gridsample" for n in topo_order(list(pr.ir("g").value)))
+    ref = pr.field("g", backend="numpy")
+    for name in ("g", "dg", "hg"):
+        got = pr.field(name, backend="opencl", precision=precision)(pts)
+        want = pr.field(name, backend="c", precision=precision)(pts)
+        assert np.array_equal(got.astype(np.float32), want.astype(np.float32)), name
+    f = pr.field("g", backend="opencl", precision=precision)
+    rtol = 2e-4 if precision == "float32" else 1e-11
+    assert np.allclose(f(pts), ref(pts), rtol=0, atol=rtol * 4)
+    assert np.allclose(f.grad(pts), ref.grad(pts), rtol=0, atol=rtol * 4 * 40)  # 1/voxel scale
+    # outside the bounds: the background
+    assert np.all(f(np.array([[3.0, 0, 0], [0, -5.0, 0]])) == ref(np.array([[3.0, 0, 0], [0, -5.0, 0]])))
+
+
+def test_a_field_of_two_grids_gets_both_as_kernel_arguments():
+    src = (f"scalar a = stamp(x.x * x.y, grid = dense(voxel = 0.1), {BOX})\n"
+           f"scalar b = stamp(x.z, grid = sparse(voxel = 0.08, block = 4), {BOX}, interp = 3)\n"
+           "scalar f = a * b + a")
+    pr = vdsl.loads(src)
+    plan = pr.field("f", backend="opencl")._compiled("value").plans["vdsl_f"]
+    assert len(plan.grids) == 2 and plan.lanes == 0   # grid reads have no vector form
+    pts = RNG.uniform(-1.1, 1.1, size=(200, 3))
+    for which in ("__call__", "grad"):
+        got = getattr(pr.field("f", backend="opencl"), which)(pts)
+        want = getattr(pr.field("f", backend="c"), which)(pts)
+        # the grid reads agree bit for bit; OpenCL C may contract a * b + a into an fma
+        np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-7, err_msg=which)
 
 
 def test_stamping_a_small_sphere_into_a_huge_grid_costs_the_spheres_blocks():

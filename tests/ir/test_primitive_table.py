@@ -19,6 +19,16 @@ def test_every_slot_is_filled(op):
     for slot in ("numpy", "vjp", "interval", "llvm"):
         assert callable(getattr(p, slot)), (op, slot)
     assert isinstance(p.c, str) and all(f"{{{i}}}" in p.c for i in range(p.arity)), op
+    # the SIMD OpenCL spelling: a template naming each argument, or None (no vector form)
+    assert p.cvec is None or (isinstance(p.cvec, str) and all(f"{{{i}}}" in p.cvec for i in range(p.arity))), op
+
+
+def test_ops_that_need_helpers_have_them_for_their_vector_form():
+    """An op with a vector spelling and helpers must have SIMD helpers, else it has no vector
+    form in practice (the field would silently keep the scalar kernel): say so with None."""
+    from vdsl.ir.primitives import C_HELPERS
+    for op, per_dialect in C_HELPERS.items():
+        assert PRIMITIVES[op].cvec is None or "opencl_simd" in per_dialect, op
 
 
 @pytest.mark.parametrize("op", OPS)

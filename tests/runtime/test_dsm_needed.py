@@ -1,4 +1,5 @@
-"""DSMs build only the vertices a lookup can reach, and the image is the same as a full build."""
+"""DSMs allocate only the blocks a lookup can reach (the sparse store), and the image is the same
+as with every block allocated."""
 import numpy as np
 
 import vdsl
@@ -14,32 +15,38 @@ render { width = 48; height = 36; step = 0.02; kappa = 4 }
 """
 
 
-def test_only_blocks_near_positive_density_are_built():
+def test_only_blocks_near_positive_density_are_allocated():
     prog = vdsl.loads(SCENE)
     camera, vols, lights, settings = renderer.scene_objects(prog)
     params, ndsm = M.make_params(camera, vols, lights, settings)
-    need = renderer.dsm_vertices_needed(prog, vols, params)
-    assert 0 < len(need[0]) < 0.2 * ndsm      # a small ball in a big box
-    # every vertex of every cell that holds positive density is built
+    mask = renderer.dsm_blocks_needed(prog, vols, params)[0]
+    assert mask.shape == M.dsm_block_dims(params, 0)
+    assert 0 < mask.sum() < 0.2 * mask.size            # a small ball in a big box
+    store, nblocks = M.dsm_store(params, {0: mask})
+    assert nblocks == mask.sum() and store.nbytes < 0.2 * 4 * ndsm               # sparse store vs dense vertex array
+    # the invariant that makes unallocated = 0 safe: every vertex of every cell that holds
+    # positive density lies in an allocated block
     dims = np.array(params.dsm_dims[0][:3])
     lo, h = np.array(params.dsm_lo[0][:3]), params.dsm_voxel[0]
     f = prog.field("ball", backend="numpy")
     pts = np.random.default_rng(0).uniform(-0.2, 0.8, size=(4000, 3))
-    pts = pts[f(pts) > 0]
+    pts = pts[f(pts) > 0]                              # vdsl sdfs: > 0 inside; density > 0 there
+    assert len(pts) > 200
     cell = np.floor((pts - lo) / h).astype(int)
-    built = set(need[0].tolist())
     for dx in (0, 1):
         for dy in (0, 1):
             for dz in (0, 1):
-                c = cell + [dx, dy, dz]
-                idx = (c[:, 2] * dims[1] + c[:, 1]) * dims[0] + c[:, 0]
-                assert built.issuperset(idx.tolist())
+                v = np.minimum(cell + [dx, dy, dz], dims - 1)
+                b = v // M.DSM_BLOCK
+                assert mask[b[:, 0], b[:, 1], b[:, 2]].all()
 
 
-def test_sparse_build_gives_the_full_build_image(monkeypatch):
-    a = vdsl.render(vdsl.loads(SCENE)).rgba
-    monkeypatch.setattr(renderer, "dsm_vertices_needed", lambda *args: {})
+def test_sparse_store_gives_the_full_store_image(monkeypatch):
+    a = vdsl.render(vdsl.loads(SCENE))
+    monkeypatch.setattr(renderer, "dsm_blocks_needed", lambda *args: {})
     renderer._scenes.clear()
-    b = vdsl.render(vdsl.loads(SCENE)).rgba
-    assert np.array_equal(a, b)
-    assert a[..., 3].max() > 0.1
+    b = vdsl.render(vdsl.loads(SCENE))
+    assert np.array_equal(a.rgba, b.rgba)
+    assert a.rgba[..., 3].max() > 0.1
+    assert a.stats.dsm_bytes < 0.2 * b.stats.dsm_bytes        # reported by the render
+    assert b.stats.dsm_bytes >= b.stats.dsm_dense_bytes       # all blocks: >= dense

@@ -53,7 +53,8 @@ def test_numpy_views_are_zero_copy(kind):
     assert g.get([[5, 6, 7]])[0] == 9.0
     if kind != "dense":
         idx = g.index
-        assert idx.dtype == np.int32 and (idx == -1).sum() == len(idx) - (1 if kind == "sparse1" else 2)
+        empty = -1 if kind == "sparse1" else 0       # two-level: slot 0 = empty tile / bg block
+        assert idx.dtype == np.int32 and (idx == empty).sum() == len(idx) - (1 if kind == "sparse1" else 2)
     h = g.header
     assert (h.nx, h.ny, h.nz, h.channels) == (24, 24, 24, 1)
     assert g.nbytes > 0 and g.capacity_bytes >= g.nbytes
@@ -61,6 +62,32 @@ def test_numpy_views_are_zero_copy(kind):
     g.close()
     with pytest.raises(ValueError):
         g.get([[0, 0, 0]])
+
+
+def test_two_level_layout_by_hand():
+    """The two-level layout of docs/grids.md, checked entry by entry: top entries name tile slots
+    (0 = the shared all-empty tile), tile entries name data blocks (0 = the shared background
+    block), so every entry is a valid slot and lookups test nothing."""
+    bg = np.float32(-0.5)
+    g = Grid((24, 24, 24), "sparse2", block=4, tile=2, background=bg)
+    h = g.header
+    assert (h.bx, h.tx, h.ntop) == (6, 3, 27)
+    T3, B3 = 8, 64
+    assert len(g.index) == 27 + T3 and not g.index.any()            # top + the empty tile
+    np.testing.assert_array_equal(g.data, np.full(B3, bg))          # the background block
+    g.set([[5, 6, 17]], 3.0)     # block (1, 1, 4) -> tile (0, 0, 2), local block (1, 1, 0)
+    idx, data = g.index, g.data
+    top = idx[:27]
+    assert top[0 + 3 * (0 + 3 * 2)] == 1 and np.count_nonzero(top) == 1
+    assert not idx[27:27 + T3].any()                                 # empty tile stays empty
+    tile1 = idx[27 + T3:27 + 2 * T3]
+    assert tile1[1 + 2 * (1 + 2 * 0)] == 1 and np.count_nonzero(tile1) == 1
+    assert len(data) == 2 * B3 and (data[:B3] == bg).all()
+    assert data[B3 + (5 % 4) + 4 * ((6 % 4) + 4 * (17 % 4))] == 3.0
+    assert (h.nblocks, h.ntiles) == (1, 1) and g.block_coords.tolist() == [[1, 1, 4]]
+    # empty voxels, in an allocated tile or not, read the background through the shared slots
+    np.testing.assert_array_equal(g.get([[0, 0, 0], [4, 4, 20], [23, 23, 23]]), [bg] * 3)
+    g.close()
 
 
 @pytest.mark.parametrize("kind", ["sparse1", "sparse2"])

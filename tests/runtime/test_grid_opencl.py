@@ -3,7 +3,9 @@ import numpy as np
 import pytest
 
 from vdsl.resources import kernels_dir, runtime_dir
-from vdsl.runtime.grid import Grid
+import ctypes
+
+from vdsl.runtime.grid import Frustum, Grid
 
 cl = pytest.importorskip("pyopencl")
 
@@ -14,8 +16,11 @@ def program():
     ctx = get_context()
     src = (kernels_dir() / "grid.cl").read_text()
     prg = cl.Program(ctx, src).build(options=["-I", str(runtime_dir())])
-    kernels = {n: cl.Kernel(prg, n) for n in ("vdsl_grid_lookup_kernel", "vdsl_grid_sample_kernel",
-                                              "vdsl_grid_gradient_kernel")}
+    kernels = {n: cl.Kernel(prg, n) for n in ("vdsl_grid_lookup_kernel", "vdsl_grid_lookup_kind_kernel",
+                                              "vdsl_grid_sample_kernel",
+                                              "vdsl_grid_gradient_kernel",
+                                              "vdsl_frustum_sample_kernel",
+                                              "vdsl_frustum_gradient_kernel")}
     return ctx, get_queue(), kernels
 
 
@@ -57,9 +62,11 @@ def test_opencl_equals_c_bitwise(program, kind, channels, block):
     out = np.empty(len(ijk) * channels, np.float32)
     ob = cl.Buffer(ctx, mf.WRITE_ONLY, out.nbytes)
     ib = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=ijk)
-    prg["vdsl_grid_lookup_kernel"](q, (len(ijk),), None, h, idx, data, ib, ob)
-    cl.enqueue_copy(q, out, ob)
-    np.testing.assert_array_equal(out.view(np.uint32), g.get(ijk).ravel().view(np.uint32))
+    for name in ("vdsl_grid_lookup_kernel", "vdsl_grid_lookup_kind_kernel"):
+        out[:] = np.nan
+        prg[name](q, (len(ijk),), None, h, idx, data, ib, ob)
+        cl.enqueue_copy(q, out, ob)
+        np.testing.assert_array_equal(out.view(np.uint32), g.get(ijk).ravel().view(np.uint32))
     # interpolation of orders 1..3 and FD gradients, both boundary rules
     pts = _points(rng)
     pb = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=pts)
@@ -81,4 +88,45 @@ def test_opencl_equals_c_bitwise(program, kind, channels, block):
             ref = g.gradient(pts, fd_order=fd, interp=2, boundary=boundary)
             ref = (ref if channels > 1 else ref[:, :, None]).ravel()
             np.testing.assert_array_equal(out.view(np.uint32), ref.view(np.uint32))
+    g.close()
+
+
+@pytest.mark.parametrize("kind", ["sparse1", "sparse2"])
+def test_opencl_frustum_sample_and_gradient_match_c(program, kind):
+    """The frustum mapping divides and takes square roots (not promised bit-exact): OpenCL
+    agrees with C to float rounding, for samples and world-space gradients."""
+    ctx, q, prg = program
+    mf = cl.mem_flags
+    fr = Frustum(eye=(0.3, -0.2, 4.0), view=(0.1, 0.05, -1.0), up=(0, 1, 0), fov_deg=50,
+                 aspect=1.25, near=1.0, far=7.0, res=(20, 16, 24))
+    g = Grid((20, 16, 24), kind, block=4, frustum=fr, background=0.25)
+    g.stamp(lambda p: np.where(p[:, 0] > 0.5, 0.25, p[:, 0] ** 2 - p[:, 1] * p[:, 2]),
+            ((-100,) * 3, (100,) * 3))
+    h, idx, data = _buffers(ctx, g)
+    fb = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR,
+                   hostbuf=np.frombuffer(ctypes.string_at(ctypes.addressof(fr.struct),
+                                                          ctypes.sizeof(fr.struct)), np.uint8))
+    rng = np.random.default_rng(2)
+    pts = np.ascontiguousarray(fr.cell_to_world(rng.uniform(-1, [21, 17, 25], size=(2000, 3)))
+                               .astype(np.float32))
+    pb = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=pts)
+    out = np.empty(len(pts), np.float32)
+    ob = cl.Buffer(ctx, mf.WRITE_ONLY, out.nbytes)
+    prg["vdsl_frustum_sample_kernel"](q, (len(pts),), None, fb, h, idx, data, pb, np.int32(2),
+                                      np.int32(0), ob)
+    cl.enqueue_copy(q, out, ob)
+    ref = g.sample(pts, interp=2)
+    np.testing.assert_allclose(out, ref, rtol=0, atol=2e-3 * np.abs(ref).max())
+    out = np.empty(len(pts) * 3, np.float32)
+    ob = cl.Buffer(ctx, mf.WRITE_ONLY, out.nbytes)
+    prg["vdsl_frustum_gradient_kernel"](q, (len(pts),), None, fb, h, idx, data, pb, np.int32(2),
+                                        np.int32(1), np.int32(1), ob)
+    cl.enqueue_copy(q, out, ob)
+    ref = g.gradient(pts, fd_order=2, interp=1, boundary="clamp")
+    assert np.abs(ref).max() > 0.1
+    # the mapping's rounding moves the stencil by ~1e-6 cells; the differenced trilinear field is
+    # continuous, so values agree to rounding (0 of 2000 differ on PoCL; allow 2 for other
+    # drivers' sqrt/division)
+    bad = np.abs(out.reshape(-1, 3) - ref).max(axis=1) > 2e-3 * np.abs(ref).max()
+    assert bad.sum() <= 2, bad.sum()
     g.close()

@@ -96,6 +96,10 @@ def test_ray_box_matches_reference(box, o, d):
             other = ref or got
             assert other[1] - other[0] <= 1e-5 * max(1.0, abs(other[0]))
         return
+    # the marcher is float32: a parameter beyond its range (a subnormal direction component)
+    # is +-inf there
+    with np.errstate(over="ignore"):
+        ref = tuple(float(np.float32(t)) for t in ref)
     assert got[0] == pytest.approx(ref[0], rel=1e-5, abs=1e-5)
     assert got[1] == pytest.approx(ref[1], rel=1e-5, abs=1e-5)
 

@@ -1,8 +1,8 @@
 """Every example in examples/ renders, small, with the C backend: finite, alpha in [0, 1], not
 empty. Scenes with a deep shadow map are rendered from the same compiled kernel with the DSM
-coarsened (its build cost is #vertices x a shadow march, independent of the image size: the
-examples' own DSMs, e.g. pyro.vol's 0.02 voxel over a 5^3 box = 16M vertices, would take
-minutes); the others go through vdsl.render itself with width/height overrides."""
+coarsened (its build cost does not shrink with the image: pyro.vol's own DSM, voxel 0.02
+over a 5^3 box, is 250^2 rays x 250 planes, about 30 s here); the others go through
+vdsl.render itself with width/height overrides."""
 from dataclasses import replace
 from pathlib import Path
 

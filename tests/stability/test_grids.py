@@ -1,21 +1,18 @@
 """No NaN or Inf is ever written into a grid; extreme indices and coordinates are safe
 (docs/stability.md §7)."""
-import ctypes
-
 import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from vdsl.runtime import grid as grid_runtime
 from vdsl.runtime.grid import Grid
 
 from ._util import FAST
 
 
 def _replaced(g) -> int:
-    fn = g._lib.vdsl_grid_nonfinite_replaced
-    fn.restype = ctypes.c_int64
-    return int(fn())
+    return grid_runtime.nonfinite_replaced(g.double)
 
 
 @pytest.mark.parametrize("kind", ["dense", "sparse1", "sparse2"])
@@ -70,3 +67,55 @@ def test_very_large_grid_index():
     assert np.array_equal(g.get(ijk), [1.0, 2.0, 3.0])
     assert g.get(np.array([[n - 2, 3, 3]]))[0] == 0.0
     assert g.blocks_allocated == 3
+
+
+@pytest.mark.parametrize("kind", ["dense", "sparse1", "sparse2"])
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_nonfinite_replaced_counts_each_replacement(kind, dtype):
+    """vdsl.runtime.grid.nonfinite_replaced() (vdsl_grid_nonfinite_replaced, declared in grid.h)
+    counts exactly the stamped values it replaced: NaN -> background, +-Inf -> +-1e30; set()
+    refuses non-finite values and replaces (counts) nothing."""
+    bg = -0.5
+    g = Grid((8, 8, 8), kind, block=4, background=bg, dtype=dtype)
+    ijk = np.array([[1, 1, 1], [2, 1, 1], [3, 1, 1], [6, 6, 6]])
+    marks = {(1, 1, 1): np.nan, (2, 1, 1): np.inf, (3, 1, 1): -np.inf}
+
+    def f(p):
+        out = np.full(len(p), 2.0)
+        for (i, j, k), v in marks.items():
+            out[np.all(np.floor(p) == (i, j, k), axis=1)] = v
+        return out
+
+    before = grid_runtime.nonfinite_replaced(g.double)
+    with np.errstate(invalid="ignore"):
+        g.stamp(f, ((0, 0, 0), (8, 8, 8)), blend="replace")
+    assert grid_runtime.nonfinite_replaced(g.double) - before == 3
+    np.testing.assert_array_equal(g.get(ijk), np.array([bg, 1e30, -1e30, 2.0], dtype))
+    # blends: a NaN field value becomes the background before blending (2 + bg = 1.5); a blend
+    # result beyond the cap is capped (1e30 + 1e30 -> 1e30): one count each
+    before = grid_runtime.nonfinite_replaced(g.double)
+    at = lambda p, ijk: np.all(np.floor(p) == ijk, axis=1)
+    g.stamp(lambda p: np.where(at(p, (6, 6, 6)), np.nan, np.where(at(p, (2, 1, 1)), 1e30, 0.0)),
+            ((0, 0, 0), (8, 8, 8)), blend="add")
+    assert grid_runtime.nonfinite_replaced(g.double) - before == 2
+    np.testing.assert_array_equal(g.get([[6, 6, 6], [2, 1, 1]]), np.array([2.0 + bg, 1e30], dtype))
+    # set() refuses and does not count
+    before = grid_runtime.nonfinite_replaced(g.double)
+    for bad in (np.nan, np.inf, -np.inf, 2e30):
+        with pytest.raises(ValueError):
+            g.set([[5, 5, 5]], bad)
+    assert grid_runtime.nonfinite_replaced(g.double) == before
+    assert g.get([[5, 5, 5]])[0] == 2.0                      # unchanged
+    g.close()
+
+
+def test_stamp_from_the_language_warns_with_the_count():
+    """The stamper (vdsl/grids.py) reports replaced values: 1/(x - 1/16) is Inf on exactly one
+    plane of samples (x = 1/16 = sample 8 of 16 at voxel 1/8), 16 x 16 of them."""
+    import vdsl
+    from vdsl.grids import GridWarning
+    src = ("scalar p = 1 / (x.x - 0.0625)\nscalar g = stamp(p, grid = sparse(voxel = 0.125, "
+           "block = 4), bounds = aabb((-1, -1, -1), (1, 1, 1)))\n")
+    with pytest.warns(GridWarning, match=r"stamp\(\): 256 grid value"):
+        f = vdsl.loads(src).field("g", backend="numpy")
+    assert np.isfinite(f(np.array([[0.0625, 0.1, 0.2]]))).all()

@@ -45,3 +45,6 @@ def test_zero_area_is_a_clear_error(tmp_path):
     r = subprocess.run([sys.executable, "-m", "vdsl.cli", "render", str(f), "-o", str(tmp_path / "o.exr"),
                         "--width", "-3"], capture_output=True, text=True)
     assert r.returncode == 1 and "positive size" in r.stderr
+    # 0 is a size, not "not given" (it once fell back to the script's width)
+    with pytest.raises(VolError, match="positive size"):
+        render(vdsl.loads(SRC), width=0)

@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 import vdsl
 
-from ._util import COMBOS, FAST, field
+from ._util import COMBOS, FAST, field, values
 
 EXPRS = """
 scalar d0 = 1 / x.x
@@ -68,3 +68,30 @@ def test_blinn_with_a_pole_regression():
     f = vdsl.loads("scalar h = blinn(-1 / x.x, x.y, s=0.5, beta=1)").field("h", backend="numpy")
     v = float(np.asarray(f(np.array([[0.0, 2.0, 0.0]])))[0])
     assert v == pytest.approx(4.0)
+
+
+@pytest.mark.parametrize("backend,precision", COMBOS)
+def test_blinn_with_infinite_arguments_regression(backend, precision):
+    """An argument +inf, or every argument -inf: h is that infinity (the limit of
+    log Σ exp(f_i/s)), not NaN from inf - inf; the gradient puts weight 1/s on the infinite
+    term and stays finite."""
+    f = field("scalar h = blinn(x.x, x.y, s=0.5, beta=2)", "h", backend, precision)
+    inf = math.inf
+    v, g = values(f, [[inf, 1, 0], [-inf, -inf, 0], [inf, inf, 0], [-inf, 3, 0]])
+    assert v[:3, 0].tolist() == [inf, -inf, inf]
+    assert v[3, 0] == pytest.approx(6 - math.log(2), rel=1e-6)
+    assert np.isfinite(g).all()
+    assert g[0, :2].tolist() == [2.0, 0.0] and g[3, :2].tolist() == [0.0, 2.0]
+
+
+@pytest.mark.parametrize("backend,precision", COMBOS)
+def test_pow_derivatives_at_a_zero_base_regression(backend, precision):
+    """d/da a^b at a = 0: b·a^(b-1) for b >= 1 (1 at b = 1, 0 above), 0 by convention for
+    b < 1 (as sqrt); d/db a^b = a^b log a, 0 at a = 0 (its limit for b > 0) instead of 0·(-inf).
+    Away from 0 both equal the closed forms."""
+    f = field("scalar h = x.x ^ x.y", "h", backend, precision)
+    v, g = values(f, [[0, 0.5, 0], [0, 1, 0], [0, 3, 0], [2, 3, 0], [-2, 3, 0]])
+    assert v[:, 0].tolist() == [0, 0, 0, 8, -8]
+    assert g[:3, :2].tolist() == [[0, 0], [1, 0], [0, 0]]
+    assert g[3, :2] == pytest.approx([12, 8 * math.log(2)], rel=1e-6)
+    assert g[4, :2] == pytest.approx([12, 0], rel=1e-6)   # d/db undefined at a < 0: 0

@@ -4,7 +4,8 @@ A node's attribute names its grid by a small integer; this registry keeps the Gr
 (vdsl/runtime/grid.py, float32 payload) alive for the life of the process and hands backends
 what they need: the Grid for NumPy, the C entry points and grid pointers for C and LLVM, which
 call the grid runtime's `vdsl_grid_sample_many` / `vdsl_grid_gradient_many` through function
-pointers bound at load time (so generated code includes no runtime header).
+pointers bound at load time (so generated code includes no runtime header); for OpenCL, the
+grid's three arrays as kernel arguments and grid_lookup.h's inline lookups (cl_header).
 """
 from __future__ import annotations
 
@@ -81,6 +82,63 @@ VDSL_INLINE vdsl_real vdsl_gridgrad(vdsl_real x, vdsl_real y, vdsl_real z, int g
   return (vdsl_real)out[axis];
 }
 """
+
+
+def cl_header() -> str:
+    """runtime_c/grid_lookup.h (and the headers it includes) for OpenCL C, includes inlined so the
+    program source is self-contained and its cache key covers the lookups. Placed before the
+    field prelude; its float32 `vdsl_real` is renamed `vdsl_grid_real`, since a float64 field
+    still reads the float32 payload."""
+    from ..resources import runtime_dir
+    from ..runtime.march import inline_includes
+    text = inline_includes('#include "grid_lookup.h"\n', [runtime_dir()])
+    return f"#define vdsl_real vdsl_grid_real\n{text}\n#undef vdsl_real\n"
+
+
+CL_HELPER = r"""
+/* Gridded fields: grid g reaches the kernels as three buffer arguments, the host arrays byte for
+ * byte (header, int32 index, float32 data; docs/embedding.md), passed down to the point
+ * functions as vdsl_g<g>_h, vdsl_g<g>_i, vdsl_g<g>_d. The lookups are grid_lookup.h's, as for
+ * C (runtime_c/grid.c) and kernels/grid.cl, so the samples agree bit for bit. */
+#define VDSL_GRID_BUFFERS(g) vdsl_g##g##_h, vdsl_g##g##_i, vdsl_g##g##_d
+#define vdsl_gridsample(x, y, z, g, order, boundary) \
+  vdsl_cl_gridsample(VDSL_GRID_BUFFERS(g), x, y, z, order, boundary)
+#define vdsl_gridgrad(x, y, z, g, axis, order, boundary, fd_order) \
+  vdsl_cl_gridgrad(VDSL_GRID_BUFFERS(g), x, y, z, axis, order, boundary, fd_order)
+VDSL_INLINE vdsl_real vdsl_cl_gridsample(__global const vdsl_grid_header *h, __global const int *index,
+                                         __global const vdsl_grid_real *data, vdsl_real x,
+                                         vdsl_real y, vdsl_real z, int order, int boundary) {
+  vdsl_grid_real out[VDSL_MAX_CHANNELS];
+  vdsl_grid_sample(h, index, data, (vdsl_grid_real)x, (vdsl_grid_real)y, (vdsl_grid_real)z, order,
+                   boundary, out);
+  return (vdsl_real)out[0];
+}
+VDSL_INLINE vdsl_real vdsl_cl_gridgrad(__global const vdsl_grid_header *h, __global const int *index,
+                                       __global const vdsl_grid_real *data, vdsl_real x, vdsl_real y,
+                                       vdsl_real z, int axis, int order, int boundary, int fd_order) {
+  vdsl_grid_real out[3 * VDSL_MAX_CHANNELS];
+  vdsl_grid_gradient(h, index, data, (vdsl_grid_real)x, (vdsl_grid_real)y, (vdsl_grid_real)z,
+                     fd_order, order, boundary, out);
+  return (vdsl_real)out[axis];
+}
+"""
+
+# Kernel parameters and call arguments that carry grid g into generated OpenCL C.
+CL_PARAMS = ("__global const vdsl_grid_header *vdsl_g{g}_h, __global const int *vdsl_g{g}_i, "
+             "__global const vdsl_grid_real *vdsl_g{g}_d")
+CL_ARGS = "vdsl_g{g}_h, vdsl_g{g}_i, vdsl_g{g}_d"
+
+
+def cl_arrays(gid: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Header bytes, int32 index (a one-entry dummy for dense grids: OpenCL has no empty
+    buffers) and float32 data of grid gid: the kernel arguments of CL_PARAMS."""
+    g = _grids[gid]
+    hdr = np.frombuffer(g.header_bytes(), np.uint8)
+    idx = g.index if len(g.index) else np.full(1, -1, np.int32)
+    data = g.data.ravel()
+    if not len(data):
+        data = np.zeros(1, np.float32)
+    return tuple(np.ascontiguousarray(a) for a in (hdr, idx, data))
 
 
 def llvm_call(cg, args, gid: int, which: str, extra: tuple):

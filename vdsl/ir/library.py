@@ -289,7 +289,10 @@ def _blinn(L, a):
     if beta <= 0:
         return scalar(1.0)
     m = _reduce(B.max_, terms)
-    lse = B.add(m, B.log(B.sum_(B.exp(B.sub(t, m)) for t in terms)))
+    # t - m is NaN when both are the same infinity (an argument +inf, or all of them -inf);
+    # the largest term contributes exp(0) = 1 then, so h = m = ±inf as the limit says
+    shifted = [B.select(B.ge(t, m), 0.0, B.sub(t, m)) for t in terms]
+    lse = B.add(m, B.log(B.sum_(B.exp(d) for d in shifted)))
     return scalar(B.sub(lse, math.log(beta)))
 
 

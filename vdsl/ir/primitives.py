@@ -9,6 +9,10 @@ Each entry gives, for its operation:
   c        the C-style spelling, shared by C99 and OpenCL C: {0} {1} {2} are arguments, {a0} {a1}
            attribute fields, $name a math function the dialect names (sqrtf, sqrt, ...)
   llvm     a function (cg, args, attr) -> llvmlite value
+  cvec     the spelling in the explicitly SIMD OpenCL variant, where each value is a vector of
+           points (vdsl_vreal, e.g. float16) and comparisons yield integer masks; by default the
+           `c` spelling (arithmetic and OpenCL builtins are overloaded for vectors, constants are
+           broadcast); None = no vector form (a field using the op keeps the scalar kernel)
 Adding an operation means one entry here (plus grammar/forms if it has syntax, and a test).
 
 Conventions where mathematics leaves a value undefined are part of the rule, documented in
@@ -39,6 +43,7 @@ class Primitive:
     interval: Callable
     c: str
     llvm: Callable
+    cvec: str | None
 
 
 # ---- interval helpers ------------------------------------------------------------------------
@@ -140,8 +145,16 @@ def _select_np(c, a, b, attr=None):
 
 # ---- the table ----------------------------------------------------------------------------------
 
-def _p(name, arity, kind, numpy, vjp, interval, c, llvm):
-    return Primitive(name, arity, kind, numpy, vjp, interval, c, llvm)
+_SAME = object()  # cvec default: the c spelling serves vectors unchanged
+
+
+def _p(name, arity, kind, numpy, vjp, interval, c, llvm, cvec=_SAME):
+    return Primitive(name, arity, kind, numpy, vjp, interval, c, llvm, c if cvec is _SAME else cvec)
+
+
+def _pow_da(n):
+    a, b = n.args
+    return B.mul(b, B.pow_(a, B.sub(b, 1.0)))
 
 
 def _intr(name):
@@ -179,9 +192,13 @@ PRIMITIVES: dict[str, Primitive] = {p.name: p for p in [
        lambda n, g: (B.neg(g),),
        lambda a, attr=None: (-a[1], -a[0]),
        "(-{0})", lambda cg, a, t: cg.b.fneg(a[0])),
+    # d/da = b a^(b-1), taken as 0 at a = 0 for b < 1 (+inf there; the sqrt rule's convention);
+    # d/db = a^b log a for a > 0 and 0 elsewhere (0·log 0 would be NaN; a^b with a < 0 is
+    # defined only at integer b, where it is not differentiable in b)
     _p("pow", 2, "scalar, scalar -> scalar", _np(np.power),
-       lambda n, g: (B.mul(g, B.mul(n.args[1], B.pow_(n.args[0], B.sub(n.args[1], 1.0)))),
-                     B.mul(g, B.mul(n, B.log(n.args[0])))),
+       lambda n, g: (B.mul(g, B.select(B.gt(B.abs_(n.args[0]), 0.0), _pow_da(n),
+                                       B.select(B.ge(n.args[1], 1.0), _pow_da(n), 0.0))),
+                     B.mul(g, B.select(B.gt(n.args[0], 0.0), B.mul(n, B.log(n.args[0])), 0.0))),
        _iv_pow, "$pow({0}, {1})", _intr("llvm.pow")),
     _p("sqrt", 1, "scalar -> scalar", _np(np.sqrt),
        # d sqrt(a) = 1/(2 sqrt a) for a > 0, and 0 where it is undefined (a <= 0)
@@ -220,14 +237,18 @@ PRIMITIVES: dict[str, Primitive] = {p.name: p for p in [
        "$fmax({0}, {1})", _intr("llvm.maxnum")),
     _p("gt", 2, "scalar, scalar -> scalar (1 or 0)",
        lambda a, b, attr=None: (a > b).astype(np.float64),
-       lambda n, g: (None, None), _iv_cmp(True), "((vdsl_real)({0} > {1}))", _cmp(">")),
+       lambda n, g: (None, None), _iv_cmp(True), "((vdsl_real)({0} > {1}))", _cmp(">"),
+       # a vector comparison gives -1/0 per lane: select 1/0 from it
+       "select((vdsl_vreal)0, (vdsl_vreal)1, {0} > {1})"),
     _p("ge", 2, "scalar, scalar -> scalar (1 or 0)",
        lambda a, b, attr=None: (a >= b).astype(np.float64),
-       lambda n, g: (None, None), _iv_cmp(False), "((vdsl_real)({0} >= {1}))", _cmp(">=")),
+       lambda n, g: (None, None), _iv_cmp(False), "((vdsl_real)({0} >= {1}))", _cmp(">="),
+       "select((vdsl_vreal)0, (vdsl_vreal)1, {0} >= {1})"),
     _p("select", 3, "scalar, scalar, scalar -> scalar (c != 0 ? a : b)", _select_np,
        lambda n, g: (None, B.select(n.args[0], g, 0.0), B.select(n.args[0], 0.0, g)),
        _iv_select, "({0} != 0 ? {1} : {2})",
-       lambda cg, a, t: cg.b.select(cg.b.fcmp_unordered("!=", a[0], cg.const(0.0)), a[1], a[2])),
+       lambda cg, a, t: cg.b.select(cg.b.fcmp_unordered("!=", a[0], cg.const(0.0)), a[1], a[2]),
+       "select({2}, {1}, {0} != (vdsl_vreal)0)"),  # != is true for NaN, as in the scalar form
     # assume(v; lo, hi): the identity, with the proven range [lo, hi] of v for interval analysis
     # (e.g. Perlin noise, which interval arithmetic alone cannot bound). Values are not clamped.
     _p("assume", 1, "scalar -> scalar (identity with a known range)",
@@ -243,7 +264,7 @@ PRIMITIVES: dict[str, Primitive] = {p.name: p for p in [
        lambda n, g: tuple(B.mul(g, B.gridgrad(n.args, n.attr, axis)) for axis in range(3)),
        lambda a, b, c, attr=None: (np.full_like(a[0], attr[4]), np.full_like(a[0], attr[5])),
        "vdsl_gridsample({0}, {1}, {2}, {a0}, {a1}, {a2})",
-       lambda cg, a, t: G.llvm_call(cg, a, t[0], "sample", (t[1], t[2]))),
+       lambda cg, a, t: G.llvm_call(cg, a, t[0], "sample", (t[1], t[2])), None),
     # component `axis` of that gradient: attr = gridsample's attr + (axis,); its own derivative
     # is a central difference of it over one voxel (Hessians of gridded fields)
     _p("gridgrad", 3, "vector -> scalar (finite-difference gradient component of a grid)",
@@ -251,19 +272,48 @@ PRIMITIVES: dict[str, Primitive] = {p.name: p for p in [
        lambda n, g: B.grid_hessian_row(n, g),
        lambda a, b, c, attr=None: (np.full_like(a[0], -np.inf), np.full_like(a[0], np.inf)),
        "vdsl_gridgrad({0}, {1}, {2}, {a0}, {a7}, {a1}, {a2}, {a3})",
-       lambda cg, a, t: G.llvm_call(cg, a, t[0], "gradient", (t[7], t[1], t[2], t[3]))),
+       lambda cg, a, t: G.llvm_call(cg, a, t[0], "gradient", (t[7], t[1], t[2], t[3])), None),
     _p("hashgrad", 3, "scalar, scalar, scalar -> scalar (lattice gradient component)",
        lambda ix, iy, iz, attr=None: H.hashgrad_numpy(ix, iy, iz, attr[0], attr[1]),
        lambda n, g: (None, None, None),
        lambda a, b, c, attr=None: (np.full_like(a[0], -1.0), np.full_like(a[0], 1.0)),
        "vdsl_hashgrad({0}, {1}, {2}, {a0}u, {a1})",
-       lambda cg, a, t: H.llvm_build(cg.b, a[0], a[1], a[2], t[0], t[1])),
+       lambda cg, a, t: H.llvm_build(cg.b, a[0], a[1], a[2], t[0], t[1]),
+       "vdsl_vhashgrad({0}, {1}, {2}, {a0}u, {a1})"),
 ]}
+
+# The lattice hash of vdsl/ir/hashgrad.py over the lanes of the SIMD OpenCL variant: the same
+# uint32 arithmetic per lane, the gradient component as integer masks (the scalar form's bit
+# tests), converted once to vdsl_vreal. k is a constant of the call, so its branches are uniform.
+_HASHGRAD_SIMD = r'''
+/* Perlin lattice hash, lane by lane (vdsl/ir/hashgrad.py is the reference). */
+VDSL_INLINE vdsl_vreal vdsl_vhashgrad(vdsl_vreal fx, vdsl_vreal fy, vdsl_vreal fz, uint32_t seed, int k) {
+  vdsl_vuint h = vdsl_vuint_as(vdsl_vint_of(fx)) * 0x%08Xu ^ vdsl_vuint_as(vdsl_vint_of(fy)) * 0x%08Xu
+               ^ vdsl_vuint_as(vdsl_vint_of(fz)) * 0x%08Xu ^ seed * 0x%08Xu;
+  h ^= h >> 16; h *= 0x%08Xu; h ^= h >> 15; h *= 0x%08Xu; h ^= h >> 16;
+  h &= 15u;
+  const vdsl_vint one = (vdsl_vint)1, none = (vdsl_vint)(-1), zero = (vdsl_vint)0;
+  vdsl_vint g;
+  if (k == 0) {
+    g = select(select(one, none, (h & 1u) != 0u), zero, ((h >= 8u) & (h <= 11u)) | (h == 14u) | (h == 15u));
+  } else if (k == 1) {
+    const vdsl_vint a = select(one, none, (h & 2u) != 0u);
+    const vdsl_vint b = select(none, one, (h == 8u) | (h == 10u));
+    g = select(select(b, a, (h < 4u) | (h == 12u) | (h == 13u)), zero, (h >= 4u) & (h < 8u));
+  } else {
+    const vdsl_vint a = select(one, none, (h & 2u) != 0u);
+    const vdsl_vint b = select(none, one, (h == 8u) | (h == 9u) | (h == 14u));
+    g = select(select(b, a, h < 8u), zero, (h < 4u) | (h == 12u) | (h == 13u));
+  }
+  return vdsl_vreal_of(g);
+}
+''' % (H.M_X, H.M_Y, H.M_Z, H.M_S, H.MIX1, H.MIX2)
 
 # Which C-side helpers an operation needs in the generated prelude, per dialect; an operation
 # with helpers for some dialects only is not available in the others (the renderer says so).
-C_HELPERS = {"hashgrad": {"c": H.C_SOURCE, "opencl": H.C_SOURCE},
-             "gridsample": {"c": G.C_HELPER}, "gridgrad": {"c": G.C_HELPER}}
+C_HELPERS = {"hashgrad": {"c": H.C_SOURCE, "opencl": H.C_SOURCE, "opencl_simd": _HASHGRAD_SIMD},
+             "gridsample": {"c": G.C_HELPER, "opencl": G.CL_HELPER},
+             "gridgrad": {"c": G.C_HELPER, "opencl": G.CL_HELPER}}
 
 
 def primitive(op: str) -> Primitive:

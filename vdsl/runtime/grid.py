@@ -95,6 +95,8 @@ def library(double: bool = False) -> C.CDLL:
         "vdsl_grid_get_many": (None, [VP, I64, P(I64), RP]),
         "vdsl_grid_sample_many": (C.c_int, [VP, VP, I64, RP, C.c_int, C.c_int, RP]),
         "vdsl_grid_gradient_many": (C.c_int, [VP, I64, RP, C.c_int, C.c_int, C.c_int, RP]),
+        "vdsl_frustum_gradient_many": (C.c_int, [VP, VP, I64, RP, C.c_int, C.c_int, C.c_int, RP]),
+        "vdsl_grid_nonfinite_replaced": (I64, []),
         "vdsl_grid_stamp": (C.c_int, [VP, VP, VP, VP, RP, RP, C.c_int, R]),
         "vdsl_frustum_init": (None, [VP, RP, RP, RP, R, R, R, R, I32, I32, I32]),
         "vdsl_frustum_world_to_cell_many": (None, [VP, I64, RP, RP]),
@@ -119,6 +121,14 @@ def library(double: bool = False) -> C.CDLL:
     assert lib.vdsl_grid_frustum_size() == C.sizeof(frustum_struct(double)), "frustum layout"
     _libs[double] = lib
     return lib
+
+
+def nonfinite_replaced(double: bool = False) -> int:
+    """How many stamped values (field values or blend results) the grid runtime has replaced
+    because they were NaN (-> background) or beyond +-1e30 (Inf included; -> +-1e30), since the
+    process started (docs/stability.md). One counter per build: double=True reads the float64
+    runtime's. Grid.set never replaces: it refuses non-finite values."""
+    return int(library(double).vdsl_grid_nonfinite_replaced())
 
 
 def _ptr(a: np.ndarray, ctype):
@@ -256,7 +266,9 @@ class Grid:
 
     @property
     def data(self) -> np.ndarray:
-        """Payload (zero-copy view), shape (data_len,) for float, (data_len/4, 4) for float4."""
+        """Payload (zero-copy view), shape (data_len,) for float, (data_len/4, 4) for float4.
+        Two-level grids start with the shared background block (data block 0, B^3 voxels of
+        background, never written); the allocated blocks follow."""
         n = self.header.data_len
         if n == 0:
             return np.zeros((0,) if self.channels == 1 else (0, 4), self.dtype)
@@ -322,6 +334,9 @@ class Grid:
         failed = self._lib.vdsl_grid_set_many(self._live(), len(a), _ptr(a, C.c_int64),
                                               _ptr(v, self._R))
         if failed:
+            if not np.isfinite(v).all() or (np.abs(v) > 1e30).any():
+                raise ValueError("grids store no NaN/Inf or |value| > 1e30 (docs/stability.md); "
+                                 f"{failed} voxel(s) not set")
             raise IndexError(f"{failed} voxel(s) outside the grid {self.shape} (or out of memory)")
 
     def get(self, ijk) -> np.ndarray:
@@ -353,16 +368,21 @@ class Grid:
 
     def gradient(self, points, fd_order: int = 1, interp: int = 1,
                  boundary: str = "background") -> np.ndarray:
-        """Central-difference gradient of order fd_order (eq. 4.28) of the interp-order gridded
-        field: (n,3) for float grids, (n,3,channels) for float4."""
-        if self.frustum is not None:
-            raise ValueError("finite-difference gradients are defined for rectangular grids only "
-                             "(a frustum grid's cells are not axis-aligned in world space)")
+        """World-space gradient by central differences of order fd_order (eq. 4.28) of the
+        interp-order gridded field: (n,3) for float grids, (n,3,channels) for float4. Frustum
+        grids difference in cell coordinates and apply the chain rule through eq. 4.5's mapping
+        (exact Jacobian); zero behind the camera."""
         p = np.ascontiguousarray(np.asarray(points, dtype=self.dtype).reshape(-1, 3))
         out = np.empty((len(p), 3, self.channels), self.dtype)
-        r = self._lib.vdsl_grid_gradient_many(self._live(), len(p), _ptr(p, self._R),
-                                              int(fd_order), int(interp), BOUNDARIES[boundary],
-                                              _ptr(out, self._R))
+        if self.frustum is not None:
+            r = self._lib.vdsl_frustum_gradient_many(
+                self._live(), C.cast(C.byref(self.frustum.struct), C.c_void_p), len(p),
+                _ptr(p, self._R), int(fd_order), int(interp), BOUNDARIES[boundary],
+                _ptr(out, self._R))
+        else:
+            r = self._lib.vdsl_grid_gradient_many(self._live(), len(p), _ptr(p, self._R),
+                                                  int(fd_order), int(interp),
+                                                  BOUNDARIES[boundary], _ptr(out, self._R))
         if r != 0:
             raise ValueError("fd_order must be 1..8 and interp 1..8")
         return out[:, :, 0] if self.channels == 1 else out

@@ -24,7 +24,7 @@ import re
 import time
 import warnings
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Sequence
 
@@ -63,13 +63,23 @@ class RenderParams(ctypes.Structure):
         ("light_shadow", ctypes.c_int32 * MAX_LIGHTS),
         ("dsm_lo", _f4 * MAX_LIGHTS), ("dsm_voxel", ctypes.c_float * MAX_LIGHTS),
         ("dsm_dims", (ctypes.c_int32 * 4) * MAX_LIGHTS),
-        ("dsm_offset", ctypes.c_uint32 * MAX_LIGHTS),
+        ("dsm_offset", ctypes.c_uint32 * MAX_LIGHTS), ("dsm_data", ctypes.c_uint32 * MAX_LIGHTS),
         ("cam_n", _f4), ("cam_u", _f4), ("cam_v", _f4),
         ("tan_u", ctypes.c_float), ("tan_v", ctypes.c_float), ("tau_max", ctypes.c_float),
         ("ff_nu", ctypes.c_float), ("ff_k", ctypes.c_float), ("ff_c2", ctypes.c_float),
         ("ff_b2", ctypes.c_float), ("ff_b3", ctypes.c_float),
         ("pad", ctypes.c_int32 * 3),
     ]
+
+
+DSM_BLOCK = 8                    # DSM blocks: 8^3 vertices (VDSL_DSM_B)
+
+
+class DSMFace(ctypes.Structure):
+    """Mirror of vdsl_dsm_face (runtime_c/march.h): one cube face of a light's DSM build."""
+    _fields_ = [(n, ctypes.c_int32) for n in ("light", "id", "axis", "sign", "axis_b", "axis_c",
+                                              "nu", "nv", "k_first", "k_last", "nplanes")] + \
+               [(n, ctypes.c_float) for n in ("u0", "du", "v0", "dv")] + [("pad", ctypes.c_int32)]
 
 
 class _CStats(ctypes.Structure):
@@ -85,6 +95,10 @@ class RenderStats:
     samples: int = 0                   # density samples (C backend only)
     dsm_seconds: float = 0.0
     render_seconds: float = 0.0
+    dsm_samples: int = 0               # density samples of the DSM build (included in samples)
+    dsm_blocks: int = 0                # DSM blocks allocated (all DSM lights)
+    dsm_bytes: int = 0                 # bytes of the block-sparse DSM store
+    dsm_dense_bytes: int = 0           # bytes a dense vertex array would take
 
     def merge(self, s: _CStats):
         self.nan_count += s.nan_count
@@ -92,6 +106,11 @@ class RenderStats:
         self.samples += s.samples
         if self.first_nan is None and s.first_nan[3] != 0.0:
             self.first_nan = (s.first_nan[0], s.first_nan[1], s.first_nan[2])
+
+    def to_world(self, origin):
+        """Positions the marcher reported in the scene frame (RenderSettings.origin) made world."""
+        if self.first_nan is not None and any(origin):
+            self.first_nan = tuple(float(a) + float(c) for a, c in zip(self.first_nan, origin))
 
 
 class MarchWarning(UserWarning):
@@ -126,7 +145,7 @@ class Volume:
 @dataclass
 class Light:
     """Point light; colour c^L (no distance fall-off, seed eq. 3.4).  shadow: "march" (secondary
-    march, eq. 3.5), "dsm" (deep shadow map, eqs. 3.29-3.30, dense grid of voxel `dsm_voxel`),
+    march, eq. 3.5), "dsm" (deep shadow map, eqs. 3.29-3.30, block-sparse vertex grid of voxel `dsm_voxel`),
     or "none"."""
     position: Sequence[float]
     color: Sequence[float] = (1.0, 1.0, 1.0)
@@ -145,6 +164,24 @@ class RenderSettings:
     phase: tuple = ("isotropic",)    # ("isotropic",) | ("hg", g) | ("ff", mu, n) (runtime values)
     seed: int = 0
     frame: int = 0
+    # the scene frame (vdsl/scene_frame.py): camera, volumes and lights are given relative to
+    # this world point, and the scene functions take frame coordinates; what the render
+    # reports (first NaN location, image metadata) is made world again
+    origin: tuple = (0.0, 0.0, 0.0)
+
+
+def _plus(p, c, sign):
+    return tuple(float(a) + sign * float(b) for a, b in zip(p, c))
+
+
+def shift_objects(camera, volumes, lights, by, sign: float = 1.0):
+    """Camera, volumes and lights moved by sign * by, in float64 (the marcher reads float32:
+    a far scene minus its frame origin is exact to that)."""
+    cam = replace(camera, eye=_plus(camera.eye, by, sign),
+                  look_at=None if camera.look_at is None else _plus(camera.look_at, by, sign))
+    vols = [replace(v, lo=_plus(v.lo, by, sign), hi=_plus(v.hi, by, sign)) for v in volumes]
+    lights = [replace(l, position=_plus(l.position, by, sign)) for l in lights]
+    return cam, vols, lights
 
 
 # ------------------------------------------------------------------------------------------
@@ -191,12 +228,16 @@ def _setup_c(lib):
     lib.vdsl_render_rows_ex.argtypes = [P, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int32,
                                         ctypes.c_int32, ctypes.c_void_p, S]
     lib.vdsl_render_rows_ex.restype = None
-    lib.vdsl_dsm_build.argtypes = [P, ctypes.c_void_p, ctypes.c_int32, ctypes.c_int64,
-                                   ctypes.c_int64, ctypes.c_void_p, S]
-    lib.vdsl_dsm_build.restype = None
-    lib.vdsl_dsm_build_list.argtypes = [P, ctypes.c_void_p, ctypes.c_int32, ctypes.c_int64,
-                                        ctypes.c_void_p, ctypes.c_void_p, S]
-    lib.vdsl_dsm_build_list.restype = None
+    F = ctypes.POINTER(DSMFace)
+    lib.vdsl_dsm_faces.argtypes = [P, ctypes.c_int32, F]
+    lib.vdsl_dsm_faces.restype = ctypes.c_int32
+    lib.vdsl_dsm_build_face.argtypes = [P, ctypes.c_void_p, F, ctypes.c_int32, ctypes.c_int32,
+                                        ctypes.c_void_p, S]
+    lib.vdsl_dsm_build_face.restype = ctypes.c_int32
+    for fn in (lib.vdsl_test_dsm_lookup, lib.vdsl_test_shadow_integral):
+        fn.argtypes = [P, ctypes.c_void_p, ctypes.c_int32, ctypes.c_int64, ctypes.c_void_p,
+                       ctypes.c_void_p]
+        fn.restype = None
     lib.vdsl_test_ray_box.argtypes = [fp, fp, fp, fp, fp]
     lib.vdsl_test_ray_box.restype = ctypes.c_int32
     lib.vdsl_test_segments.argtypes = [P, fp, fp, ctypes.c_float, ctypes.c_float, fp, ctypes.c_int32]
@@ -312,7 +353,8 @@ def dsm_layout(volumes: Sequence[Volume], voxel: float):
 def make_params(camera: Camera, volumes: Sequence[Volume], lights: Sequence[Light],
                 settings: RenderSettings) -> tuple[RenderParams, int]:
     """Fill a RenderParams (derived fields by the C vdsl_prepare_params); also returns the
-    number of floats the DSMs need (0 if none)."""
+    number of DSM vertices of a dense layout (0 if no light has a DSM).  The DSM store
+    offsets are set later, by `dsm_store`, once the allocated blocks are known."""
     s = settings
     if not (1 <= len(volumes) <= MAX_VOLUMES):
         raise ValueError(f"1..{MAX_VOLUMES} volumes supported, got {len(volumes)}")
@@ -373,12 +415,63 @@ def make_params(camera: Camera, volumes: Sequence[Volume], lights: Sequence[Ligh
             p.dsm_lo[i][:3] = lo.tolist()
             p.dsm_voxel[i] = l.dsm_voxel
             p.dsm_dims[i][:3] = dims.tolist()
-            p.dsm_offset[i] = total
             total += int(np.prod(dims))
-            if total >= 2 ** 32:
-                raise ValueError("DSMs too large (more than 2^32 vertices)")
+            if np.any(dims >= 2 ** 31 - DSM_BLOCK):
+                raise ValueError("DSM too large (more than 2^31 vertices along an axis)")
     host_library().vdsl_prepare_params(ctypes.byref(p))
     return p, total
+
+
+def dsm_lights(params: RenderParams) -> list[int]:
+    return [l for l in range(params.num_lights)
+            if params.light_shadow[l] == SHADOW["dsm"] and params.dsm_dims[l][0] > 0]
+
+
+def dsm_block_dims(params: RenderParams, l: int) -> tuple[int, int, int]:
+    return tuple(-(-int(n) // DSM_BLOCK) for n in params.dsm_dims[l][:3])
+
+
+def dsm_store(params: RenderParams, blocks: dict | None = None) -> tuple[np.ndarray, int]:
+    """The block-sparse DSM store of every DSM light (runtime_c/march.h, dsm_offset): sets
+    params.dsm_offset / dsm_data and returns (store, blocks allocated).  blocks: {light: bool
+    array of shape dsm_block_dims, [bi, bj, bk]} of the blocks to allocate; a light not in it
+    gets every block.  The store is float32; its index words are int32 (a view)."""
+    words, layout = 0, []
+    for l in dsm_lights(params):
+        nb = dsm_block_dims(params, l)
+        mask = None if blocks is None else blocks.get(l)
+        mask = np.ones(nb, bool) if mask is None else np.asarray(mask, bool)
+        if mask.shape != nb:
+            raise ValueError(f"DSM block mask of light {l}: shape {mask.shape}, expected {nb}")
+        flat = mask.ravel(order="F")                     # bi fastest, as the C index
+        index = np.full(flat.size, -1, np.int32)
+        index[flat] = np.arange(int(flat.sum()), dtype=np.int32)
+        params.dsm_offset[l] = words
+        words += index.size
+        params.dsm_data[l] = words
+        words += int(flat.sum()) * DSM_BLOCK ** 3
+        layout.append((int(params.dsm_offset[l]), index))
+        if words >= 2 ** 32:
+            raise ValueError("DSMs too large (more than 2^32 words)")
+    store = np.zeros(max(words, 1), np.float32)
+    iv = store.view(np.int32)
+    for off, index in layout:
+        iv[off:off + index.size] = index
+    return store, sum(int((idx >= 0).sum()) for _, idx in layout)
+
+
+def dsm_faces(params: RenderParams, l: int) -> list[DSMFace]:
+    """The cube faces of light l's DSM build (vdsl_dsm_faces, host C in double)."""
+    arr = (DSMFace * 6)()
+    n = host_library().vdsl_dsm_faces(ctypes.byref(params), l, arr)
+    return [arr[i] for i in range(n)]
+
+
+def _dsm_stats(stats: RenderStats, params: RenderParams, store: np.ndarray, nblocks: int):
+    stats.dsm_blocks = nblocks
+    stats.dsm_bytes = int(store.nbytes)
+    stats.dsm_dense_bytes = 4 * sum(int(np.prod(list(params.dsm_dims[l])[:3]))
+                                    for l in dsm_lights(params))
 
 
 def _report(stats: RenderStats):
@@ -408,6 +501,8 @@ def _metadata(camera, volumes, lights, settings, backend, stats) -> dict:
 class _Scene:
     backend = "?"
     config: dict
+    keep_dsm = False     # True: keep the DSM store of the last render as last_dsm (copied back
+                         # from the device for OpenCL); off, so cached scenes do not hold it
 
     def _check(self, volumes, lights):
         if len(volumes) != self.config["num_volumes"]:
@@ -421,15 +516,19 @@ class _Scene:
                settings: RenderSettings | None = None, scene_data: np.ndarray | None = None,
                report: bool = True, progress=None, dsm_needed=None):
         """progress: None, or a callable(rows_done) called as bands of rows finish (C only).
-        dsm_needed: None, or a callable(params) -> {light: vertex indices} (C only)."""
+        dsm_needed: None, or a callable(params) -> {light: bool block mask} of the DSM blocks
+        a lookup can reach (see dsm_store; default: all blocks)."""
         from ..image import Image
         settings = settings or RenderSettings()
         self._check(volumes, lights)
         params, ndsm = make_params(camera, volumes, lights, settings)
         needed = dsm_needed(params) if (dsm_needed and ndsm) else None
         rgba, stats = self._render(params, ndsm, scene_data, progress, needed)
+        stats.to_world(settings.origin)
         if report:
             _report(stats)
+        if any(settings.origin):
+            camera, volumes, lights = shift_objects(camera, volumes, lights, settings.origin)
         img = Image(rgba, _metadata(camera, volumes, lights, settings, self.backend, stats))
         img.stats = stats
         return img
@@ -466,31 +565,42 @@ class CScene(_Scene):
                             zip(ranges, stats)))
         return stats
 
-    def build_dsm(self, params: RenderParams, ndsm: int, scene_data=None,
-                  needed: dict | None = None) -> np.ndarray:
-        """The DSMs of every DSM light. needed: {light: int64 vertex indices} to build only
-        those (the rest stay 0, for vertices no lookup can reach)."""
-        dsm = np.zeros(max(ndsm, 1), dtype=np.float32)
+    def build_dsm(self, params: RenderParams, scene_data=None, blocks: dict | None = None):
+        """The DSM store of every DSM light (dsm_store: allocates `blocks`, sets the offsets in
+        params) built by vdsl_dsm_build_face: per face, bands of texel rows on the threads.
+        Returns (store, blocks allocated, [stats])."""
+        store, nblocks = dsm_store(params, blocks)
         keep, ptr = self._data_ptr(scene_data)
         pp = ctypes.byref(params)
         out = []
-        for l in range(params.num_lights):
-            if params.light_shadow[l] != SHADOW["dsm"] or params.dsm_dims[l][0] == 0:
-                continue
-            if needed is not None and l in needed:
-                idx = np.ascontiguousarray(needed[l], dtype=np.int64)
-                out += self._parallel(
-                    lambda a, b, st, l=l: self.lib.vdsl_dsm_build_list(
-                        pp, ptr, l, b - a, idx.ctypes.data + 8 * a, dsm.ctypes.data, ctypes.byref(st)),
-                    len(idx), min(max(len(idx), 1), 8 * self.threads))
-                continue
-            nvox = int(np.prod(list(params.dsm_dims[l])[:3]))
-            out += self._parallel(
-                lambda a, b, st, l=l: self.lib.vdsl_dsm_build(pp, ptr, l, a, b, dsm.ctypes.data,
-                                                              ctypes.byref(st)),
-                nvox, min(nvox, 8 * self.threads))
+        for l in dsm_lights(params):
+            for f in dsm_faces(params, l):
+                def one(a, b, st, f=f):
+                    if self.lib.vdsl_dsm_build_face(pp, ptr, ctypes.byref(f), a, b,
+                                                    store.ctypes.data, ctypes.byref(st)) != 0:
+                        raise InternalError("vdsl_dsm_build_face failed")
+                # bands of cell rows; each band also marches the ray row after its last cell
+                out += self._parallel(one, f.nv - 1, min(f.nv - 1, 4 * self.threads))
         del keep
-        return dsm, out
+        return store, nblocks, out
+
+    def dsm_lookup(self, params: RenderParams, store: np.ndarray, l: int, pts) -> np.ndarray:
+        """The marcher's DSM lookup (integrated density) at points (n, 3)."""
+        return self._points(self.lib.vdsl_test_dsm_lookup, params, store.ctypes.data, l, pts)
+
+    def shadow_integral(self, params: RenderParams, l: int, pts, scene_data=None) -> np.ndarray:
+        """The secondary march's integral of density from points (n, 3) to light l."""
+        keep, ptr = self._data_ptr(scene_data)
+        out = self._points(self.lib.vdsl_test_shadow_integral, params, ptr, l, pts)
+        del keep
+        return out
+
+    @staticmethod
+    def _points(fn, params, ptr, l, pts):
+        x = np.ascontiguousarray(pts, dtype=np.float32).reshape(-1, 3)
+        out = np.empty(len(x), np.float32)
+        fn(ctypes.byref(params), ptr, l, len(x), x.ctypes.data, out.ctypes.data)
+        return out
 
     def march_rows(self, params, scene_data, dsm_ptr, y0: int, y1: int, out: np.ndarray,
                    progress=None) -> list:
@@ -528,10 +638,14 @@ class CScene(_Scene):
         t0 = time.perf_counter()
         dsm, dsm_ptr = None, None
         if ndsm:
-            dsm, sts = self.build_dsm(params, ndsm, scene_data, needed)
+            dsm, nblocks, sts = self.build_dsm(params, scene_data, needed)
             for st in sts:
                 stats.merge(st)
+                stats.dsm_samples += st.samples
+            _dsm_stats(stats, params, dsm, nblocks)
             dsm_ptr = dsm.ctypes.data
+        if self.keep_dsm:                 # tests and measurements: the store just used
+            self.last_dsm = dsm
         t1 = time.perf_counter()
         rgba = np.zeros((params.height, params.width, 4), dtype=np.float32)
         for st in self.march_rows(params, scene_data, dsm_ptr, 0, params.height, rgba, progress):
@@ -562,27 +676,45 @@ class CLScene(_Scene):
             raise InternalError(f"vdsl_render_params layout mismatch: OpenCL {out[0]} bytes, "
                                 f"host {ctypes.sizeof(RenderParams)}")
         self._render_k = self.program.vdsl_render_kernel
-        self._dsm_k = self.program.vdsl_dsm_kernel
+        self._advance_k = self.program.vdsl_dsm_advance_kernel
+        self._resample_k = self.program.vdsl_dsm_resample_kernel
 
     def _render(self, params, ndsm, scene_data, progress=None, needed=None):
         import pyopencl as cl
         mf = cl.mem_flags
         stats = RenderStats()
-        pbytes = np.frombuffer(bytes(params), dtype=np.uint8)
+        t0 = time.perf_counter()
+        store, nblocks = dsm_store(params, needed) if ndsm else (np.zeros(1, np.float32), 0)
+        pbytes = np.frombuffer(bytes(params), dtype=np.uint8)   # after dsm_store's offsets
         d_p = cl.Buffer(self.ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=pbytes)
         data = (np.ascontiguousarray(scene_data) if scene_data is not None
                 else np.zeros(1, np.float32))
         d_scene = cl.Buffer(self.ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=data)
         st = np.zeros(8, dtype=np.int32)
         d_st = cl.Buffer(self.ctx, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=st)
-        d_dsm = cl.Buffer(self.ctx, mf.READ_WRITE, max(ndsm, 1) * 4)
-        t0 = time.perf_counter()
-        for l in range(params.num_lights):
-            if params.light_shadow[l] != SHADOW["dsm"] or params.dsm_dims[l][0] == 0:
+        d_dsm = cl.Buffer(self.ctx, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=store)
+        for l in dsm_lights(params) if ndsm else ():
+            faces = dsm_faces(params, l)
+            if not faces:
                 continue
-            nvox = int(np.prod(list(params.dsm_dims[l])[:3]))
-            self._dsm_k(self.queue, (nvox,), None, d_p, d_scene, np.int32(l), d_dsm, d_st)
+            fbytes = np.frombuffer(b"".join(bytes(f) for f in faces), dtype=np.uint8)
+            d_faces = cl.Buffer(self.ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=fbytes)
+            for fi, f in enumerate(faces):
+                # the running integrals of the face's rays, from the light (0) plane by plane
+                d_I = cl.Buffer(self.ctx, mf.READ_WRITE | mf.COPY_HOST_PTR,
+                                hostbuf=np.zeros(f.nu * f.nv, np.float32))
+                plane = (int(params.dsm_dims[l][f.axis_b]), int(params.dsm_dims[l][f.axis_c]))
+                for q in range(f.nplanes):
+                    self._advance_k(self.queue, (f.nu, f.nv), None, d_p, d_scene, d_faces,
+                                    np.int32(fi), np.int32(q), d_I, d_st)
+                    self._resample_k(self.queue, plane, None, d_p, d_faces, np.int32(fi),
+                                     np.int32(q), d_I, d_dsm)
         self.queue.finish()
+        if ndsm:
+            _dsm_stats(stats, params, store, nblocks)
+            if self.keep_dsm:           # tests compare the C and OpenCL stores
+                self.last_dsm = np.empty_like(store)
+                cl.enqueue_copy(self.queue, self.last_dsm, d_dsm)
         t1 = time.perf_counter()
         rgba = np.empty((params.height, params.width, 4), dtype=np.float32)
         d_out = cl.Buffer(self.ctx, mf.WRITE_ONLY, rgba.nbytes)

@@ -5,6 +5,11 @@ case-insensitive substring of the platform name (e.g. "pocl", "nvidia") or a pla
 DEVICE a device number on it (default 0); e.g. VDSL_OPENCL_DEVICE=pocl:0. Without it the first
 GPU found is used, else the first device of any kind (PoCL's CPU device on a machine without a
 GPU).
+
+VDSL_OPENCL_SIMD=1|0 forces or forbids the explicitly SIMD field kernels (`_batch_simd`, W points
+per work-item as vector types); by default they run on CPU devices only, where the compiler maps
+vector types onto SIMD registers. A GPU already runs work-items in SIMD lanes; there a vector
+per work-item would only multiply register pressure.
 """
 from __future__ import annotations
 
@@ -65,3 +70,12 @@ def get_queue():
     if ("queue", key) not in _cache:
         _cache[("queue", key)] = cl.CommandQueue(get_context())
     return _cache[("queue", key)]
+
+
+def prefers_simd() -> bool:
+    """Whether field kernels should use their `_batch_simd` form on the chosen device."""
+    import pyopencl as cl
+    spec = os.environ.get("VDSL_OPENCL_SIMD", "").strip()
+    if spec in ("0", "1"):
+        return spec == "1"
+    return bool(get_device().type & cl.device_type.CPU)

@@ -1,0 +1,98 @@
+"""Scenes far from the origin: the scene frame (vdsl/scene_frame.py, docs/stability.md §7).
+
+The truth for a far scene is the same scene at the origin: a translation changes nothing in
+the mathematics, so a float32 render at (D, D, D) must equal the float32 render at 0 to far
+better than the ulp(D) of float32 world coordinates (0.0625 at 1e6)."""
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+import vdsl
+from vdsl.ir.evaluate import evaluate
+from vdsl.ir.node import topo_order
+from vdsl.renderer import render
+from vdsl.scene_codegen import frame_volumes, lower_volumes
+from vdsl.scene_frame import frame_origin, scene_origin
+
+from ._util import FAST
+
+
+def script(D: float, light: bool = True, extra: str = "", shadow: str = "march") -> str:
+    c = f"({D!r}, {D!r}, {D!r})"
+    lit = (f"light key {{ position = ({D + 3!r}, {D + 4!r}, {D + 2!r}); color = rgb(1, 1, 1) * 4; "
+           f"shadow = {shadow} }}") if light else ""
+    return f"""
+sdf ball = sphere(center = {c}, radius = 1)
+sdf bump = translate(sphere(radius = 0.4), ({D + 0.8!r}, {D + 0.3!r}, {D!r}))
+scalar d = ramp(union(ball, bump), 0, 0.3)
+volume cloud {{
+  density = 2 * d
+  color = rgb(0.9, 0.8, 0.7)
+  emission = rgb(0.2, 0.3, 0.4) * d
+  bounds = aabb(({D - 1.5!r}, {D - 1.5!r}, {D - 1.5!r}), ({D + 1.5!r}, {D + 1.5!r}, {D + 1.5!r}))
+}}
+{lit}
+camera main {{ eye = ({D + 1!r}, {D + 0.5!r}, {D + 4.5!r}); look_at = {c}; fov = 40 deg; near = 0.1; far = 20 }}
+render {{ width = 24; height = 16; step = 0.02; kappa = 3 }}
+{extra}"""
+
+
+def test_origin_is_identity_near_zero_and_float32_far_away():
+    assert frame_origin([((-1, -1, -1), (1, 1, 1))]) == (0.0, 0.0, 0.0)
+    assert frame_origin([((9, 9, 9), (11, 11, 11))]) == (0.0, 0.0, 0.0)     # 10 < 16 * 1
+    assert frame_origin([((-1, 0, 0), (1, float("inf"), 1))]) == (0.0, 0.0, 0.0)
+    C = frame_origin([((1e6 - 1.5,) * 3, (1e6 + 1.7,) * 3)])
+    assert all(float(np.float32(c)) == c for c in C)
+    assert np.abs(np.array(C) - (1e6 + 0.1)).max() <= 1.6
+
+
+def test_large_constants_cancel_in_the_frame():
+    """sphere(center = C + c) becomes |X - c|: no constant of the frame's size remains, so no
+    float32 arithmetic ever sees 1e6."""
+    prog = vdsl.loads(script(1e6))
+    assert scene_origin(prog) == (1e6, 1e6, 1e6)
+    (dens, col, emi), = frame_volumes(prog)[0]
+    consts = [abs(n.attr) for n in topo_order(list(dens.comps) + list(emi.comps)) if n.op == "const"]
+    assert max(consts) < 10
+
+
+@FAST
+@given(st.lists(st.floats(-1.5, 1.5), min_size=3, max_size=3))
+def test_frame_field_is_the_world_field_translated(p):
+    """f_frame(X) = f_world(C + X), the NumPy reference in float64 (D = 1e3: float64 keeps
+    both sides well resolved)."""
+    prog = vdsl.loads(script(1e3))
+    C = np.array(scene_origin(prog))
+    (world, _, _), = lower_volumes(prog)
+    (frame, _, _), = frame_volumes(prog)[0]
+    x = np.array([p])
+    a = evaluate(list(frame.comps), x)[0]
+    b = evaluate(list(world.comps), x + C)[0]
+    assert np.allclose(a, b, rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.parametrize("backend,shadow", [("c", "march"), ("llvm", "march"), ("opencl", "march"),
+                                            ("c", "dsm(voxel = 0.1)"), ("opencl", "dsm(voxel = 0.1)")])
+@pytest.mark.parametrize("D", [1e4, 1e6])
+def test_far_scene_renders_like_the_scene_at_the_origin(backend, shadow, D):
+    """Float32, a light with a marched or DSM shadow, emission: the image at (D, D, D) equals
+    the one at the origin. Without the frame the difference was 1.4e-3 at 1e4 (alpha 6.5e-3 at
+    1e6), so the 2e-5 bound fails without it."""
+    near = render(vdsl.loads(script(0.0, shadow=shadow)), backend=backend, progress=False)
+    far = render(vdsl.loads(script(D, shadow=shadow)), backend=backend, progress=False)
+    assert near.rgba[..., 3].max() > 0.5
+    assert np.isfinite(far.rgba).all()
+    assert np.abs(far.rgba - near.rgba).max() < 2e-5
+
+
+def test_far_scene_nan_is_reported_at_its_world_location():
+    """A NaN density is reported with the world position, not the frame's."""
+    D = 1e5
+    src = script(D, light=False).replace("density = 2 * d", f"density = 2 * d + log(x.x - {D!r} - 0.25)")
+    img = render(vdsl.loads(src), backend="c", progress=False)
+    assert img.nan_report
+    loc = img.stats.first_nan[:3]
+    assert math.isfinite(loc[0]) and abs(loc[0] - D) < 2 and abs(loc[1] - D) < 2

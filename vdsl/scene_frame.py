@@ -1,0 +1,126 @@
+"""The scene frame: a scene far from the world origin is marched and evaluated near 0.
+
+At |x| = 1e6 float32 world coordinates are 0.0625 apart, coarser than a march step, so a
+density evaluated at float world positions is sampled on that lattice whatever the step
+(docs/stability.md §7). When the volumes sit far from the origin relative to their size, vdsl
+picks a frame origin C near them and hands the marcher everything relative to C: the camera,
+the lights, the boxes (subtracted in float64 on the host), and the fields, composed with
+X -> C + X and simplified so that the large constants cancel symbolically, in float64, before
+any float32 arithmetic: `sphere(center = C + c)` becomes |X - c| exactly. What cannot cancel
+(noise or a grid lookup at C + X) is no worse than before.
+
+The frame is the identity unless it pays: one origin serves every volume, so volumes far from
+one another (one at 0, one at 1e6) keep world coordinates for the far one.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+
+from .ir import build as B
+from .ir.fieldvalue import FieldValue
+from .ir.node import VARS, Node
+from .ir.rewrite import Rewriter, rewrite
+from .ir.simplify import RULES
+
+# the frame moves only when the volumes' centre is farther from 0 than FAR times their extent
+FAR = 16.0
+
+
+def _k(n: Node) -> bool:
+    return n.op == "const"
+
+
+def _add(n):
+    """k1 + (k2 + a) -> (k1 + k2) + a: the frame's C meets the script's constants."""
+    a, b = n.args
+    if _k(a) and b.op == "add" and _k(b.args[0]) and not _k(b.args[1]):
+        return B.add(a.attr + b.args[0].attr, b.args[1])
+    return None
+
+
+def _sub(n):
+    """(k1 + a) - k2 -> (k1 - k2) + a and k2 - (k1 + a) -> (k2 - k1) - a."""
+    a, b = n.args
+    if _k(b) and a.op == "add" and _k(a.args[0]) and not _k(a.args[1]):
+        return B.add(a.args[0].attr - b.attr, a.args[1])
+    if _k(a) and b.op == "add" and _k(b.args[0]) and not _k(b.args[1]):
+        return B.sub(a.attr - b.args[0].attr, b.args[1])
+    return None
+
+
+# the simplifier's table plus re-association of constants across one add/sub: exact in real
+# arithmetic, and in floating point it only removes roundings (the folds are float64)
+FRAME_RULES = {op: list(rules) for op, rules in RULES.items()}
+FRAME_RULES["add"] = FRAME_RULES["add"] + [_add]
+FRAME_RULES["sub"] = FRAME_RULES["sub"] + [_sub]
+
+
+def frame_origin(boxes) -> tuple[float, float, float]:
+    """C for these (lo, hi) boxes: (0, 0, 0) unless every box is finite and their union's
+    centre lies farther than FAR times its half-size from 0. C is rounded to a multiple of a
+    power of two near the half-size, so that C and the script's round constants subtract
+    exactly and C itself is a float32."""
+    if not boxes:
+        return (0.0, 0.0, 0.0)
+    lo = np.min([np.asarray(b[0], float) for b in boxes], axis=0)
+    hi = np.max([np.asarray(b[1], float) for b in boxes], axis=0)
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        return (0.0, 0.0, 0.0)
+    centre, half = 0.5 * (lo + hi), 0.5 * float(np.max(hi - lo))
+    if not np.abs(centre).max() > FAR * max(half, 1e-30):
+        return (0.0, 0.0, 0.0)
+    q = 2.0 ** math.ceil(math.log2(max(half, 2.0 ** -60)))
+    return tuple(float(np.float32(round(c / q) * q)) for c in centre)
+
+
+def to_frame(values: list[FieldValue], origin, rewriter: Rewriter | None = None) -> list[FieldValue]:
+    """The fields as functions of frame coordinates: f(C + X), simplified."""
+    if not any(origin):
+        return values
+    shifted = {v.attr: B.add(float(c), v) for c, v in zip(origin, VARS)}
+    rw = rewriter or Rewriter(FRAME_RULES)
+    out = []
+    for fv in values:
+        if fv is None:
+            out.append(None)
+            continue
+        comps = rewrite(fv.comps, FRAME_RULES,
+                        leaf=lambda n: shifted.get(n.attr) if n.op == "var" else None, rewriter=rw)
+        out.append(FieldValue(fv.kind, tuple(comps)))
+    return out
+
+
+def objects_to_frame(camera, vols, lights, settings, origin):
+    """Camera, volumes and lights relative to the frame origin, and settings that say so."""
+    if not any(origin):
+        return camera, vols, lights, settings
+    from .runtime.march import shift_objects
+    camera, vols, lights = shift_objects(camera, vols, lights, origin, sign=-1.0)
+    return camera, vols, lights, replace(settings, origin=tuple(origin))
+
+
+def volume_boxes(program) -> list:
+    """Per volume its world AABB: the script's `bounds`, else inferred from the density
+    (vdsl/bounds.py); None where no finite bound can be proved. Cached on the program."""
+    hit = getattr(program, "_vdsl_volume_boxes", None)
+    if hit is not None:
+        return hit
+    from .bounds import infer_bounds
+    from .scene_codegen import lower_volumes
+    boxes = []
+    for v, (d, _, _) in zip(program.checked.volumes, lower_volumes(program)):
+        boxes.append((tuple(v.bounds.lo), tuple(v.bounds.hi)) if v.bounds is not None
+                     else infer_bounds(d.s))
+    program._vdsl_volume_boxes = boxes
+    return boxes
+
+
+def scene_origin(program) -> tuple[float, float, float]:
+    """The frame origin of the program's scene ((0, 0, 0) when a box is unknown)."""
+    boxes = volume_boxes(program)
+    if any(b is None for b in boxes):
+        return (0.0, 0.0, 0.0)
+    return frame_origin(boxes)
