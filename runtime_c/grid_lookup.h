@@ -575,7 +575,9 @@ VDSL_INLINE int vdsl_frustum_jacobian(const VDSL_GLOBAL vdsl_frustum *f,
     const vdsl_real s = VDSL_FMA(f->n[0], dx, VDSL_FMA(f->n[1], dy, f->n[2] * dz));
     vdsl_real inv_s, u, v, inv_dist, ku, kv, kz;
     int d;
-    if (!(s > 0)) {
+    /* s below 1e-30 (the eye's plane, to float precision) counts as behind the camera: there
+       1/s overflows and u * n[d] becomes inf * 0 = NaN (a review counterexample, s = 1e-38) */
+    if (!(s > (vdsl_real)1e-30)) {
         for (d = 0; d < 9; d++)
             J[d] = 0;
         return 0;

@@ -17,7 +17,7 @@ import numpy as np
 
 from .errors import NOWHERE, VolRenderError
 from .runtime import march as M
-from .scene_codegen import frame_volumes, prelude
+from .scene_codegen import frame_volumes, prelude, prelude_and_data
 from .scene_frame import objects_to_frame, scene_origin, volume_boxes
 
 _scenes: dict[tuple, object] = {}
@@ -85,8 +85,12 @@ def compile_scene(prog, backend: str = "c", precision: str = "float32", threads:
         scene = M.compile_scene(text, "c", threads=threads or os.cpu_count() or 2)
         bind_grids(scene.lib)
     elif backend == "opencl":
-        text, eff = prelude(prog, "opencl", precision)
+        # the marcher's kernels pass one scene-data buffer: the grids the fields read, packed
+        text, eff, data = prelude_and_data(prog, "opencl", precision)
         scene = M.compile_scene(text, "opencl")
+        if data is not None:
+            data.flags.writeable = False   # fixed: CLScene keeps its device copy across renders
+            scene.scene_data = data
     elif backend == "llvm":
         from .scene_llvm import compile_llvm_scene
         scene, eff = compile_llvm_scene(prog, precision, threads or os.cpu_count() or 2)
@@ -102,8 +106,11 @@ def dsm_blocks_needed(prog, vols, params) -> dict:
     density (inside its box, over the cells touching the block's vertices) allows a positive
     value, dilated by one block. A DSM is looked up only at samples with positive density and
     trilinear lookups there read the vertices of the sample's cell, so the other blocks are
-    never read (unallocated blocks read 0). The dilation covers samples whose own density is
-    0 but whose step's mean is not (linear and sampled transmittance) up to 8 voxels away."""
+    never read (unallocated blocks read 0). Samples whose own density is 0 but whose step's
+    mean is not (linear and sampled transmittance) lie within half a step of positive density:
+    the interval test's box is widened by that, whatever the step (a review found a step of
+    0.9 against a 0.02 voxel reading unallocated blocks when only the one-block dilation
+    covered them)."""
     import itertools
 
     from .ir.evaluate import interval
@@ -115,8 +122,11 @@ def dsm_blocks_needed(prog, vols, params) -> dict:
         h = float(params.dsm_voxel[l])
         nb = M.dsm_block_dims(params, l)
         b = np.stack(np.meshgrid(*[np.arange(n) for n in nb], indexing="ij"), -1).reshape(-1, 3)
-        blo = lo + (b * B - 1) * h
-        bhi = lo + (b * B + B) * h
+        # linear and sampled transmittance light a step's midpoint when the step's mean is
+        # positive, up to half a step from the positive density: widen the test by that
+        pad = h + 0.5 * float(params.step)
+        blo = lo + b * B * h - pad
+        bhi = lo + (b * B + B - 1) * h + pad
         keep = np.zeros(len(b), bool)
         for node, v in zip(dens, vols):
             vlo, vhi = np.maximum(blo, v.lo), np.minimum(bhi, v.hi)
@@ -278,6 +288,7 @@ def _c_rows(scene, camera, vols, lights, settings, data, y0, y1, threads, dsm_ne
     """Rows [y0, y1) of the C marcher's image: (y1 - y0, W, 4) float32, and RenderStats.
     dsm_needed: callable(params) -> DSM block masks (dsm_blocks_needed), or None for all."""
     scene._check(vols, lights)
+    scene.check_frame(settings)
     params, ndsm = M.make_params(camera, vols, lights, settings)
     stats = M.RenderStats()
     t0 = time.perf_counter()
@@ -289,7 +300,7 @@ def _c_rows(scene, camera, vols, lights, settings, data, y0, y1, threads, dsm_ne
         hit = _dsms.get(key)
         if hit is not None:
             _dsms.move_to_end(key)
-            dsm, offsets = hit[0], hit[2]
+            dsm, offsets, nblocks = hit[0], hit[2], hit[3]
             params.dsm_offset[:], params.dsm_data[:] = offsets
         else:
             blocks = dsm_needed(params) if dsm_needed else None
@@ -297,10 +308,11 @@ def _c_rows(scene, camera, vols, lights, settings, data, y0, y1, threads, dsm_ne
             for st in sts:
                 stats.merge(st)
                 stats.dsm_samples += st.samples
-            _dsms[key] = (dsm, scene, (list(params.dsm_offset), list(params.dsm_data)))
+            _dsms[key] = (dsm, scene, (list(params.dsm_offset), list(params.dsm_data)), nblocks)
             while len(_dsms) > _DSM_KEEP:   # the scene is kept so that id(scene) stays unique
                 _dsms.popitem(last=False)
         dsm_ptr = dsm.ctypes.data
+        M._dsm_stats(stats, params, dsm, nblocks)
     t1 = time.perf_counter()
     rows = np.zeros((y1 - y0, params.width, 4), dtype=np.float32)
     cst = scene.march_rows(params, data, dsm_ptr, y0, y1, rows)

@@ -4,11 +4,18 @@ It holds (a) the effect switches derived in scene_effects.py, as macros, so the 
 absent branches vanish at compile time; (b) each volume's density, scattering colour and
 emission as inline functions rendered from the IR by the same C-style renderer and dialect
 table as every field; (c) the scene functions march.h calls.
+
+Stamped grids: C fields call the grid runtime through bound function pointers. OpenCL fields
+take each grid as three buffer arguments (cstyle.render_point with grids), and the marcher's
+kernels pass one scene-data buffer, so for OpenCL every grid the scene reads is packed into
+that buffer (ir/gridref.cl_layout, offsets fixed when the prelude is generated) and the scene
+functions hand the point functions pointers into it (`prelude_and_data`).
 """
 from __future__ import annotations
 
-from .codegen.cstyle import DIALECTS, helpers_for, render_point
+from .codegen.cstyle import DIALECTS, grid_ids, helpers_for, render_point
 from .codegen.ssa import linearise
+from .ir import gridref
 from .ir.fieldvalue import FieldValue
 from .ir.simplify import simplifier, simplify
 from .scene_effects import PHASES, SHADOWS, TRANSMITTANCES, Effects, derive
@@ -63,7 +70,8 @@ def switches(eff: Effects, precision: str) -> list[str]:
     return out
 
 
-def _dispatch(fn: str, names: list[str], returns_scalar: bool) -> str:
+def _dispatch(fn: str, calls: list[tuple[str, str, list[str]]], returns_scalar: bool) -> str:
+    """calls: per volume, (point function, its grid arguments, the declarations they need)."""
     sig = ("VDSL_INLINE VDSL_REAL vdsl_scene_density(VDSL_SCENE_DATA_T scene, int v, "
            "VDSL_REAL x, VDSL_REAL y, VDSL_REAL z) {" if returns_scalar else
            f"VDSL_INLINE void vdsl_scene_{fn}(VDSL_SCENE_DATA_T scene, int v, VDSL_REAL x, "
@@ -71,18 +79,37 @@ def _dispatch(fn: str, names: list[str], returns_scalar: bool) -> str:
     lines = [sig, "  (void)scene; (void)v;"]
     if returns_scalar:
         lines.append("  vdsl_real r[1];")
-    for i, name in enumerate(names):
-        call = f"{name}_eval(x, y, z, r); return r[0];" if returns_scalar else f"{name}_eval(x, y, z, out); return;"
-        if len(names) == 1:
-            lines.append(f"  {call}")
+    for i, (name, args, decls) in enumerate(calls):
+        call = (f"{name}_eval(x, y, z, r{args}); return r[0];" if returns_scalar else
+                f"{name}_eval(x, y, z, out{args}); return;")
+        head = "" if len(calls) == 1 else f"if (v == {i}) "
+        if decls:   # the grids' pointers into the scene buffer, scoped to this volume's call
+            lines.append(f"  {head}{{")
+            lines += [f"    {d}" for d in decls] + [f"    {call}", "  }"]
+        elif head:
+            lines.append(f"  {head}{{ {call} }}")
         else:
-            lines.append(f"  if (v == {i}) {{ {call} }}")
+            lines.append(f"  {call}")
     lines.append("  return 0;" if returns_scalar else "  out[0] = out[1] = out[2] = 0;")
     lines.append("}")
     return "\n".join(lines)
 
 
 def prelude(program, target: str = "c", precision: str = "float32") -> tuple[str, Effects]:
+    """The scene prelude for target "c" or "opencl". An OpenCL prelude that reads grids needs
+    the scene-data buffer of prelude_and_data."""
+    text, eff, _ = _generate(program, target, precision, pack=False)
+    return text, eff
+
+
+def prelude_and_data(program, target: str = "c", precision: str = "float32"):
+    """(prelude, effects, scene data): the scene data is the float32 buffer of the grids an
+    OpenCL prelude reads (gridref.cl_pack), to be passed as the marcher's scene-data argument;
+    None where there is none (C, or no grids)."""
+    return _generate(program, target, precision, pack=True)
+
+
+def _generate(program, target: str, precision: str, pack: bool):
     vols, origin = frame_volumes(program)
     eff = derive(program, vols)
     d = DIALECTS[target]
@@ -94,7 +121,6 @@ def prelude(program, target: str = "c", precision: str = "float32") -> tuple[str
                  "#define VDSL_SCENE_ORIGIN_Z %r" % tuple(float(c) for c in origin))
     parts += switches(eff, precision)
     parts.append('#include "march.h"')
-    parts.append(d.prelude(precision))
     entries = []
     for i, (dens, col, emi) in enumerate(vols):
         entries.append((f"vdsl_vol{i}_density", dens.comps))
@@ -104,17 +130,33 @@ def prelude(program, target: str = "c", precision: str = "float32") -> tuple[str
             emi_comps = emi.comps if emi is not None else None
             entries.append((f"vdsl_vol{i}_emission", emi_comps))
     ssas = {fn: linearise(list(comps)) for fn, comps in entries if comps is not None}
+    # grids as arguments (OpenCL): pointers into the packed scene buffer, at fixed offsets
+    gids = [g for s in ssas.values() for g in grid_ids(s)] if d.grid_params else []
+    offsets, _ = gridref.cl_layout(gids)
+    if gids:
+        parts.append(d.grid_header())   # grid_lookup.h, its float32 vdsl_real renamed
+    parts.append(d.prelude(precision))
     parts.append(helpers_for(list(ssas.values()), d))
+
+    def call(fn):
+        ids = grid_ids(ssas[fn]) if fn in ssas and gids else []
+        return (fn, "".join(", " + d.grid_args.format(g=g) for g in ids),
+                [p for g in ids for p in gridref.cl_scene_pointers(g, offsets[g])])
     for fn, comps in entries:
         if comps is None:  # a volume without emission in a scene where another has some
             parts.append(f"VDSL_INLINE void {fn}_eval(vdsl_real x, vdsl_real y, vdsl_real z, vdsl_real *out) "
                          "{ (void)x; (void)y; (void)z; out[0] = out[1] = out[2] = 0; }")
         else:
-            parts.append(render_point(fn, ssas[fn], d, precision, comment=fn))
+            # grids: the scene functions pass them (OpenCL); C fields reach theirs otherwise
+            parts.append(render_point(fn, ssas[fn], d, precision, comment=fn, grids=True))
     n = len(vols)
-    parts.append(_dispatch("density", [f"vdsl_vol{i}_density" for i in range(n)], True))
+    parts.append(_dispatch("density", [call(f"vdsl_vol{i}_density") for i in range(n)], True))
     if eff.scatter:
-        parts.append(_dispatch("color", [f"vdsl_vol{i}_color" for i in range(n)], False))
+        parts.append(_dispatch("color", [call(f"vdsl_vol{i}_color") for i in range(n)], False))
     if eff.emission:
-        parts.append(_dispatch("emission", [f"vdsl_vol{i}_emission" for i in range(n)], False))
-    return "\n".join(parts) + "\n", eff
+        parts.append(_dispatch("emission", [call(f"vdsl_vol{i}_emission") for i in range(n)], False))
+    if gids:
+        parts.append(f"/* Scene data: {len(offsets)} grid(s) packed at these byte offsets (header, "
+                     f"index, data): {offsets} */")
+    data = gridref.cl_pack(gids) if pack and gids else None
+    return "\n".join(parts) + "\n", eff, data

@@ -33,29 +33,74 @@ def _k(n: Node) -> bool:
     return n.op == "const"
 
 
+def _kplus(n: Node) -> bool:
+    """n is k + a with a constant k (the simplifier puts constants first)."""
+    return n.op == "add" and _k(n.args[0]) and not _k(n.args[1])
+
+
+# The rules pull constants to the top of sums, where they meet and fold: the frame's C + x
+# then cancels against the script's -c wherever the two end up in one sum.
 def _add(n):
-    """k1 + (k2 + a) -> (k1 + k2) + a: the frame's C meets the script's constants."""
+    """k1 + (k2 + a) -> (k1 + k2) + a; (k1 + a) + (k2 + b) -> (k1 + k2) + (a + b);
+    (k + a) + b -> k + (a + b) and a + (k + b) -> k + (a + b) for non-constant a, b."""
     a, b = n.args
-    if _k(a) and b.op == "add" and _k(b.args[0]) and not _k(b.args[1]):
+    if _k(a) and _kplus(b):
         return B.add(a.attr + b.args[0].attr, b.args[1])
+    if _kplus(a) and _kplus(b):
+        return B.add(a.args[0].attr + b.args[0].attr, B.add(a.args[1], b.args[1]))
+    if _kplus(a) and not _k(b):
+        return B.add(a.args[0], B.add(a.args[1], b))
+    if _kplus(b) and not _k(a):
+        return B.add(b.args[0], B.add(a, b.args[1]))
     return None
 
 
 def _sub(n):
-    """(k1 + a) - k2 -> (k1 - k2) + a and k2 - (k1 + a) -> (k2 - k1) - a."""
+    """(k1 + a) - k2 -> (k1 - k2) + a; k2 - (k1 + a) -> (k2 - k1) - a; (k1 + a) - (k2 + b) ->
+    (k1 - k2) + (a - b); (k + a) - b -> k + (a - b); a - (k + b) -> -k + (a - b)."""
     a, b = n.args
-    if _k(b) and a.op == "add" and _k(a.args[0]) and not _k(a.args[1]):
+    if _k(b) and _kplus(a):
         return B.add(a.args[0].attr - b.attr, a.args[1])
-    if _k(a) and b.op == "add" and _k(b.args[0]) and not _k(b.args[1]):
+    if _k(a) and _kplus(b):
         return B.sub(a.attr - b.args[0].attr, b.args[1])
+    if _kplus(a) and _kplus(b):
+        return B.add(a.args[0].attr - b.args[0].attr, B.sub(a.args[1], b.args[1]))
+    if _kplus(a) and not _k(b):
+        return B.add(a.args[0], B.sub(a.args[1], b))
+    if _kplus(b) and not _k(a):
+        return B.add(-b.args[0].attr, B.sub(a, b.args[1]))
     return None
 
 
-# the simplifier's table plus re-association of constants across one add/sub: exact in real
-# arithmetic, and in floating point it only removes roundings (the folds are float64)
+def _mul(n):
+    """k1 * (k2 + a) -> k1 k2 + k1 a: a scaled coordinate (0.6 x + 0.8 y - d) meets its offset."""
+    a, b = n.args
+    if _k(a) and _kplus(b):
+        return B.add(a.attr * b.args[0].attr, B.mul(a, b.args[1]))
+    return None
+
+
+def _div(n):
+    """(k2 + a) / k1 -> k2/k1 + a/k1."""
+    a, b = n.args
+    if _k(b) and b.attr != 0.0 and _kplus(a):
+        return B.add(a.args[0].attr / b.attr, B.div(a.args[1], b))
+    return None
+
+
+def _neg(n):
+    """-(k + a) -> -k - a."""
+    (a,) = n.args
+    if _kplus(a):
+        return B.sub(-a.args[0].attr, a.args[1])
+    return None
+
+
+# the simplifier's table plus re-association and distribution of constants: exact in real
+# arithmetic; in floating point the folds are float64 and what remains is small numbers
 FRAME_RULES = {op: list(rules) for op, rules in RULES.items()}
-FRAME_RULES["add"] = FRAME_RULES["add"] + [_add]
-FRAME_RULES["sub"] = FRAME_RULES["sub"] + [_sub]
+for _op, _rule in (("add", _add), ("sub", _sub), ("mul", _mul), ("div", _div), ("neg", _neg)):
+    FRAME_RULES[_op] = FRAME_RULES[_op] + [_rule]
 
 
 def frame_origin(boxes) -> tuple[float, float, float]:

@@ -18,9 +18,10 @@ _CALL = ("  VDSL_REAL p[3] = {{x, y, z}};\n"
          "  ((vdsl_llvm_fn)(uintptr_t)scene[3 * v + {slot}])(p, {out}, 1);\n")
 
 
-def prelude(eff, precision: str) -> str:
+def prelude(eff, precision: str, origin=(0.0, 0.0, 0.0)) -> str:
     lines = ["/* Scene prelude for the LLVM backend: fields are called through pointers */",
              "#define VDSL_SCENE_DATA_T const uint64_t *"]
+    lines += [f"#define VDSL_SCENE_ORIGIN_{a} {float(c)!r}" for a, c in zip("XYZ", origin)]
     lines += switches(eff, precision)
     lines += ['#include "march.h"',
               "typedef void (*vdsl_llvm_fn)(const VDSL_REAL *xyz, VDSL_REAL *out, int64_t n);",
@@ -36,7 +37,7 @@ def prelude(eff, precision: str) -> str:
 
 
 def compile_llvm_scene(prog, precision: str, threads: int):
-    vols, _ = frame_volumes(prog)
+    vols, origin = frame_volumes(prog)
     eff = derive(prog, vols)
     fields = []
     for i, (dens, col, emi) in enumerate(vols):
@@ -53,7 +54,7 @@ def compile_llvm_scene(prog, precision: str, threads: int):
         table[3 * i + 1] = lib.engine.get_function_address(f"vdsl_vol{i}_color_batch")
         table[3 * i + 2] = (lib.engine.get_function_address(f"vdsl_vol{i}_emission_batch")
                             if emi is not None else lib.engine.get_function_address("vdsl_zero_batch"))
-    scene = M.compile_scene(prelude(eff, precision), "c", threads=threads)
+    scene = M.compile_scene(prelude(eff, precision, origin), "c", threads=threads)
     scene._llvm = lib            # keeps the machine code alive as long as the scene
     scene.scene_data = table
     return scene, eff

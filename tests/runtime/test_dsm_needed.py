@@ -43,6 +43,9 @@ def test_only_blocks_near_positive_density_are_allocated():
 
 def test_sparse_store_gives_the_full_store_image(monkeypatch):
     a = vdsl.render(vdsl.loads(SCENE))
+    # a region of the frame (distributed tiles) reports the same sparse store
+    r = renderer.render_region(vdsl.loads(SCENE), 0, 4)
+    assert r.stats.dsm_bytes == a.stats.dsm_bytes and r.stats.dsm_blocks == a.stats.dsm_blocks
     monkeypatch.setattr(renderer, "dsm_blocks_needed", lambda *args: {})
     renderer._scenes.clear()
     b = vdsl.render(vdsl.loads(SCENE))
@@ -50,3 +53,34 @@ def test_sparse_store_gives_the_full_store_image(monkeypatch):
     assert a.rgba[..., 3].max() > 0.1
     assert a.stats.dsm_bytes < 0.2 * b.stats.dsm_bytes        # reported by the render
     assert b.stats.dsm_bytes >= b.stats.dsm_dense_bytes       # all blocks: >= dense
+
+
+def test_lookups_half_a_step_from_positive_density_find_allocated_blocks():
+    """Linear and sampled transmittance light a step's midpoint where the step's mean density
+    is positive: up to half a step from any positive density. With a step of 0.9 against a 0.02
+    DSM voxel (22 voxels, beyond the one-block dilation) those lookups must still find their
+    cell's vertices allocated (a review counterexample: 2,765 of 20,000 such lookups read an
+    unallocated block at step 1.2 before the interval box was widened by half a step)."""
+    src = SCENE.replace("step = 0.02", "step = 0.9").replace("voxel = 0.05", "voxel = 0.02")
+    prog = vdsl.loads(src)
+    camera, vols, lights, settings = renderer.scene_objects(prog)
+    params, _ = M.make_params(camera, vols, lights, settings)
+    mask = renderer.dsm_blocks_needed(prog, vols, params)[0]
+    assert mask.sum() < 0.5 * mask.size
+    dims = np.array(params.dsm_dims[0][:3])
+    lo, h = np.array(params.dsm_lo[0][:3]), params.dsm_voxel[0]
+    rng = np.random.default_rng(1)
+    f = prog.field("ball", backend="numpy")
+    pts = rng.uniform(-0.1, 0.7, size=(20000, 3))
+    pts = pts[f(pts) > 0]
+    u = rng.normal(size=pts.shape)
+    u *= (0.45 * rng.uniform(0, 1, size=(len(pts), 1))) / np.linalg.norm(u, axis=1, keepdims=True)
+    q = pts + u
+    q = q[np.all((q > -2) & (q < 2), axis=1)]
+    cell = np.clip(np.floor((q - lo) / h).astype(int), 0, dims - 2)
+    for dx in (0, 1):
+        for dy in (0, 1):
+            for dz in (0, 1):
+                b = (cell + [dx, dy, dz]) // M.DSM_BLOCK
+                assert mask[b[:, 0], b[:, 1], b[:, 2]].all()
+

@@ -49,8 +49,10 @@ def test_numpy_views_are_zero_copy(kind):
     g.set([[5, 6, 7]], 3.0)
     d = g.data
     off = int(np.flatnonzero(d == 3.0)[0])
-    d[off] = 9.0                             # write through the view
-    assert g.get([[5, 6, 7]])[0] == 9.0
+    g.set([[5, 6, 7]], 9.0)                  # a later write shows in the view: no copy
+    assert d[off] == 9.0
+    with pytest.raises(ValueError):          # read-only: writes go through set/stamp
+        d[off] = 1.0
     if kind != "dense":
         idx = g.index
         empty = -1 if kind == "sparse1" else 0       # two-level: slot 0 = empty tile / bg block

@@ -78,6 +78,15 @@ def test_frustum_gradient_channels_behind_camera_and_far_points():
     with np.errstate(invalid="ignore"):
         assert np.isfinite(g.gradient(odd, fd_order=3, interp=2, boundary="clamp")).all()
     g.close()
+    # review counterexample: s ~ 1e-38 in front of an eye at the origin made 1/s overflow and
+    # u * n[d] = inf * 0 = NaN; such points count as on the eye plane (zero gradient)
+    fr0 = Frustum(eye=(0, 0, 0), view=(0, 0, -1), up=(0, 1, 0), fov_deg=50.0, aspect=1.0,
+                  near=1.0, far=7.0, res=(8, 8, 8))
+    g0 = Grid((8, 8, 8), "dense", frustum=fr0)
+    g0.stamp(lambda p: p[:, 0] + p[:, 2], ((-100,) * 3, (100,) * 3))
+    gr0 = g0.gradient(np.array([[10.0, 0, -1e-38], [0, 0, -2e-38], [1e-3, 0, -1e-30]]))
+    assert np.isfinite(gr0).all()
+    g0.close()
 
 
 def test_frustum_gradient_matches_world_space_differences_of_samples():

@@ -59,6 +59,44 @@ def test_large_constants_cancel_in_the_frame():
     assert max(consts) < 10
 
 
+def _hand_written(D: float) -> str:
+    """Scaled and mixed coordinates with the offset written out, a plane through the far
+    point, a rotation about it, and a sum across axes: each needs constants pulled out of
+    products and sums to cancel against the frame's C."""
+    return f"""
+scalar a = 0.6 * x.x + 0.8 * x.y - {1.4 * D!r}
+scalar b = (x.z - {D!r}) / 4 - (x.x - {D!r}) * 2
+sdf p = plane(point = ({D!r}, {D!r}, {D!r}), normal = (1, 2, 2))
+sdf r = rotate(translate(sphere(radius = 0.5), ({D + 0.5!r}, {D!r}, {D!r})), axis = (1, 1, 0), angle = 40 deg, about = ({D!r}, {D!r}, {D!r}))
+volume v {{
+  density = ramp(intersect(r, p) + 0.01 * a * b - (x.y - {D!r}) * -(x.z + {-D!r}), 0, 0.2)
+  color = rgb(1, 1, 1)
+  bounds = aabb(({D - 1!r}, {D - 1!r}, {D - 1!r}), ({D + 1!r}, {D + 1!r}, {D + 1!r}))
+}}
+"""
+
+
+@pytest.mark.parametrize("D", [1e4, 1e6])
+def test_large_constants_cancel_through_products_and_sums(D):
+    prog = vdsl.loads(_hand_written(D))
+    assert scene_origin(prog) == (D, D, D)
+    (dens, _, _), = frame_volumes(prog)[0]
+    consts = [abs(n.attr) for n in topo_order(list(dens.comps)) if n.op == "const"]
+    assert max(consts) < 10, sorted(consts)[-3:]
+
+
+@FAST
+@given(st.lists(st.floats(-1.0, 1.0), min_size=3, max_size=3))
+def test_products_and_sums_in_the_frame_are_the_world_field(p):
+    prog = vdsl.loads(_hand_written(1e3))
+    C = np.array(scene_origin(prog))
+    (world, _, _), = lower_volumes(prog)
+    (frame, _, _), = frame_volumes(prog)[0]
+    x = np.array([p])
+    assert np.allclose(evaluate(list(frame.comps), x)[0], evaluate(list(world.comps), x + C)[0],
+                       rtol=1e-9, atol=1e-9)
+
+
 @FAST
 @given(st.lists(st.floats(-1.5, 1.5), min_size=3, max_size=3))
 def test_frame_field_is_the_world_field_translated(p):
@@ -96,3 +134,19 @@ def test_far_scene_nan_is_reported_at_its_world_location():
     assert img.nan_report
     loc = img.stats.first_nan[:3]
     assert math.isfinite(loc[0]) and abs(loc[0] - D) < 2 and abs(loc[1] - D) < 2
+
+
+@pytest.mark.parametrize("backend", ["c", "llvm"])
+def test_a_far_scene_refuses_world_objects(backend):
+    """The compiled far scene takes frame coordinates: rendering it with world objects (the
+    default origin) is an error, not a silently misplaced image."""
+    from dataclasses import replace
+
+    from vdsl.renderer import compile_scene, scene_objects
+    prog = vdsl.loads(script(1e6, light=False))
+    scene, _ = compile_scene(prog, backend)
+    camera, vols, lights, settings = scene_objects(prog)
+    assert scene.origin == (1e6, 1e6, 1e6) == settings.origin
+    with pytest.raises(ValueError, match="frame"):
+        scene.render(camera, vols, lights, replace(settings, origin=(0.0, 0.0, 0.0)),
+                     scene_data=getattr(scene, "scene_data", None))

@@ -82,6 +82,9 @@ def test_blinn_with_infinite_arguments_regression(backend, precision):
     assert v[3, 0] == pytest.approx(6 - math.log(2), rel=1e-6)
     assert np.isfinite(g).all()
     assert g[0, :2].tolist() == [2.0, 0.0] and g[3, :2].tolist() == [0.0, 2.0]
+    # a finite tie keeps the symmetric softmax (review: the inf guard once sent it all to one term)
+    _, g = values(f, [[0.5, 0.5, 0], [3.0, 3.0, 0]])
+    assert np.allclose(g[:, :2], 1.0, rtol=1e-6)
 
 
 @pytest.mark.parametrize("backend,precision", COMBOS)
@@ -95,3 +98,6 @@ def test_pow_derivatives_at_a_zero_base_regression(backend, precision):
     assert g[:3, :2].tolist() == [[0, 0], [1, 0], [0, 0]]
     assert g[3, :2] == pytest.approx([12, 8 * math.log(2)], rel=1e-6)
     assert g[4, :2] == pytest.approx([12, 0], rel=1e-6)   # d/db undefined at a < 0: 0
+    # the conventions never hide a NaN base: value and both derivatives stay NaN
+    v, g = values(f, [[math.nan, 0.7, 0]])
+    assert math.isnan(v[0, 0]) and np.isnan(g[0, :2]).all()

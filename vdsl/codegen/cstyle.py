@@ -295,7 +295,7 @@ def render_body(ssa: SSA, dialect: Dialect, precision: str, out: str = "out", in
 
 class UnsupportedInDialect(Exception):
     """An operation the dialect cannot express (e.g. a grid read in the SIMD OpenCL variant, or
-    in an OpenCL scene prelude)."""
+    a grid read where the caller supplies no grid parameters)."""
 
 
 GRID_OPS = ("gridsample", "gridgrad")
@@ -334,9 +334,10 @@ def _grid_text(dialect: Dialect, ssa: SSA, grids: bool) -> tuple[str, str]:
     ids = grid_ids(ssa)
     if not ids or dialect.grid_params is None:
         return "", ""
-    if not grids:  # e.g. a scene prelude: the marcher's calls carry no grid buffers
-        raise UnsupportedInDialect(f"gridded fields reach {dialect.name} code only through field "
-                                   f"kernels, not here (use the c or llvm backend)")
+    if not grids:  # the caller has no grid buffers to pass (field kernels and the OpenCL
+        # scene prelude both ask for them: scene_codegen derives them from the scene data)
+        raise UnsupportedInDialect(f"gridded fields reach {dialect.name} code only with their "
+                                   f"grid buffers, not here (use the c or llvm backend)")
     return ("".join(", " + dialect.grid_params.format(g=g) for g in ids),
             "".join(", " + dialect.grid_args.format(g=g) for g in ids))
 

@@ -5,7 +5,9 @@ A node's attribute names its grid by a small integer; this registry keeps the Gr
 what they need: the Grid for NumPy, the C entry points and grid pointers for C and LLVM, which
 call the grid runtime's `vdsl_grid_sample_many` / `vdsl_grid_gradient_many` through function
 pointers bound at load time (so generated code includes no runtime header); for OpenCL, the
-grid's three arrays as kernel arguments and grid_lookup.h's inline lookups (cl_header).
+grid's three arrays as kernel arguments and grid_lookup.h's inline lookups (cl_header), or,
+for the OpenCL marcher, every grid of a scene packed into its one scene-data buffer
+(cl_pack, cl_scene_pointers).
 """
 from __future__ import annotations
 
@@ -139,6 +141,50 @@ def cl_arrays(gid: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     if not len(data):
         data = np.zeros(1, np.float32)
     return tuple(np.ascontiguousarray(a) for a in (hdr, idx, data))
+
+
+SCENE_ALIGN = 16   # byte alignment of each array in a packed scene buffer (int64 header fields)
+
+
+def _align(n: int) -> int:
+    return -(-n // SCENE_ALIGN) * SCENE_ALIGN
+
+
+def cl_layout(gids) -> tuple[dict[int, tuple[int, int, int]], int]:
+    """Layout of grids gids packed into one buffer for the OpenCL marcher, whose kernels take a
+    single scene-data argument: per grid (each once, by increasing id, so the layout depends on
+    the set of grids only) its cl_arrays (header, index, data), each at a SCENE_ALIGN-byte
+    offset. Returns ({gid: (header, index, data) byte offsets}, total bytes). The prelude spells
+    the offsets as constants (cl_scene_pointers) and the host packs the same layout (cl_pack)."""
+    offsets, at = {}, 0
+    for g in sorted(set(gids)):
+        offs = []
+        for a in cl_arrays(g):
+            at = _align(at)
+            offs.append(at)
+            at += a.nbytes
+        offsets[g] = tuple(offs)
+    return offsets, _align(max(at, 1))   # whole float32s, never empty
+
+
+def cl_pack(gids) -> np.ndarray:
+    """The buffer of cl_layout(gids), as float32 (the marcher's default VDSL_SCENE_DATA_T; the
+    header and index bytes ride along reinterpreted)."""
+    offsets, total = cl_layout(gids)
+    buf = np.zeros(total, np.uint8)
+    for g, offs in offsets.items():
+        for at, a in zip(offs, cl_arrays(g)):
+            buf[at:at + a.nbytes] = a.view(np.uint8).ravel()
+    return buf.view(np.float32)
+
+
+def cl_scene_pointers(g: int, offsets: tuple[int, int, int], scene: str = "scene") -> list[str]:
+    """Declarations of grid g's three pointers (the names CL_ARGS passes) into the packed
+    scene buffer `scene` at byte offsets `offsets` (cl_layout); OpenCL C allows casts between
+    __global pointer types."""
+    base = f"(__global const char *){scene}"
+    return [f"__global const {t} *vdsl_g{g}_{n} = (__global const {t} *)({base} + {o}ul);"
+            for t, n, o in zip(("vdsl_grid_header", "int", "vdsl_grid_real"), "hid", offsets)]
 
 
 def llvm_call(cg, args, gid: int, which: str, extra: tuple):

@@ -290,8 +290,11 @@ def _blinn(L, a):
         return scalar(1.0)
     m = _reduce(B.max_, terms)
     # t - m is NaN when both are the same infinity (an argument +inf, or all of them -inf);
-    # the largest term contributes exp(0) = 1 then, so h = m = ±inf as the limit says
-    shifted = [B.select(B.ge(t, m), 0.0, B.sub(t, m)) for t in terms]
+    # the largest terms contribute exp(0) = 1 then, so h = m = ±inf as the limit says. Only
+    # then: at a finite tie t - m must stay differentiable, or the softmax weight of the tied
+    # terms would all go to the one max() picks
+    inf_m = B.ge(B.abs_(m), math.inf)
+    shifted = [B.select(inf_m, B.select(B.ge(t, m), 0.0, B.sub(t, m)), B.sub(t, m)) for t in terms]
     lse = B.add(m, B.log(B.sum_(B.exp(d) for d in shifted)))
     return scalar(B.sub(lse, math.log(beta)))
 

@@ -192,13 +192,14 @@ PRIMITIVES: dict[str, Primitive] = {p.name: p for p in [
        lambda n, g: (B.neg(g),),
        lambda a, attr=None: (-a[1], -a[0]),
        "(-{0})", lambda cg, a, t: cg.b.fneg(a[0])),
-    # d/da = b a^(b-1), taken as 0 at a = 0 for b < 1 (+inf there; the sqrt rule's convention);
-    # d/db = a^b log a for a > 0 and 0 elsewhere (0·log 0 would be NaN; a^b with a < 0 is
-    # defined only at integer b, where it is not differentiable in b)
+    # d/da = b a^(b-1), taken as 0 at a = 0 for b < 1 (±inf there; the sqrt rule's convention);
+    # d/db = a^b log a for a > 0 and 0 for a <= 0 (0·log 0 would be NaN; a^b with a < 0 is
+    # defined only at integer b, where it is not differentiable in b). The conditions are
+    # written so that a NaN base takes the general branch: NaN stays NaN
     _p("pow", 2, "scalar, scalar -> scalar", _np(np.power),
-       lambda n, g: (B.mul(g, B.select(B.gt(B.abs_(n.args[0]), 0.0), _pow_da(n),
-                                       B.select(B.ge(n.args[1], 1.0), _pow_da(n), 0.0))),
-                     B.mul(g, B.select(B.gt(n.args[0], 0.0), B.mul(n, B.log(n.args[0])), 0.0))),
+       lambda n, g: (B.mul(g, B.select(B.ge(0.0, B.abs_(n.args[0])),
+                                       B.select(B.ge(n.args[1], 1.0), _pow_da(n), 0.0), _pow_da(n))),
+                     B.mul(g, B.select(B.ge(0.0, n.args[0]), 0.0, B.mul(n, B.log(n.args[0]))))),
        _iv_pow, "$pow({0}, {1})", _intr("llvm.pow")),
     _p("sqrt", 1, "scalar -> scalar", _np(np.sqrt),
        # d sqrt(a) = 1/(2 sqrt a) for a > 0, and 0 where it is undefined (a <= 0)

@@ -131,6 +131,14 @@ def nonfinite_replaced(double: bool = False) -> int:
     return int(library(double).vdsl_grid_nonfinite_replaced())
 
 
+def _read_only(a: np.ndarray) -> np.ndarray:
+    """Zero-copy views are read-only: writes go through set/stamp, which keep the invariants
+    (finite values, the two-level grid's shared background block and tile never written,
+    voxels past the edge of partial blocks left at the background)."""
+    a.flags.writeable = False
+    return a
+
+
 def _ptr(a: np.ndarray, ctype):
     return a.ctypes.data_as(C.POINTER(ctype))
 
@@ -262,7 +270,7 @@ class Grid:
         n = self.header.index_len
         if n == 0:
             return np.zeros(0, np.int32)
-        return np.ctypeslib.as_array(self._lib.vdsl_grid_index_ptr(self._live()), shape=(n,))
+        return _read_only(np.ctypeslib.as_array(self._lib.vdsl_grid_index_ptr(self._live()), shape=(n,)))
 
     @property
     def data(self) -> np.ndarray:
@@ -272,7 +280,7 @@ class Grid:
         n = self.header.data_len
         if n == 0:
             return np.zeros((0,) if self.channels == 1 else (0, 4), self.dtype)
-        a = np.ctypeslib.as_array(self._lib.vdsl_grid_data_ptr(self._live()), shape=(n,))
+        a = _read_only(np.ctypeslib.as_array(self._lib.vdsl_grid_data_ptr(self._live()), shape=(n,)))
         return a if self.channels == 1 else a.reshape(-1, self.channels)
 
     @property
@@ -281,8 +289,8 @@ class Grid:
         n = self.header.nblocks
         if n == 0:
             return np.zeros((0, 3), np.int32)
-        return np.ctypeslib.as_array(self._lib.vdsl_grid_block_coords_ptr(self._live()),
-                                     shape=(3 * n,)).reshape(n, 3)
+        return _read_only(np.ctypeslib.as_array(self._lib.vdsl_grid_block_coords_ptr(self._live()),
+                                                shape=(3 * n,))).reshape(n, 3)
 
     # -- statistics ----------------------------------------------------------------------------
     @property

@@ -501,6 +501,16 @@ def _metadata(camera, volumes, lights, settings, backend, stats) -> dict:
 class _Scene:
     backend = "?"
     config: dict
+    origin = (0.0, 0.0, 0.0)   # the scene frame the prelude's fields take (VDSL_SCENE_ORIGIN_*)
+
+    def check_frame(self, settings: RenderSettings):
+        """The objects must be in the frame the scene was compiled for: a far scene's prelude
+        takes frame coordinates, and world objects would render the wrong place silently."""
+        if tuple(float(c) for c in settings.origin) != tuple(self.origin):
+            raise ValueError(f"this scene was compiled in the frame at {self.origin} (its "
+                             f"prelude's VDSL_SCENE_ORIGIN_*), but the render settings say "
+                             f"{tuple(settings.origin)}: give RenderSettings(origin=...) and "
+                             f"objects relative to it (vdsl.renderer.scene_objects does)")
     keep_dsm = False     # True: keep the DSM store of the last render as last_dsm (copied back
                          # from the device for OpenCL); off, so cached scenes do not hold it
 
@@ -521,6 +531,7 @@ class _Scene:
         from ..image import Image
         settings = settings or RenderSettings()
         self._check(volumes, lights)
+        self.check_frame(settings)
         params, ndsm = make_params(camera, volumes, lights, settings)
         needed = dsm_needed(params) if (dsm_needed and ndsm) else None
         rgba, stats = self._render(params, ndsm, scene_data, progress, needed)
@@ -679,6 +690,22 @@ class CLScene(_Scene):
         self._advance_k = self.program.vdsl_dsm_advance_kernel
         self._resample_k = self.program.vdsl_dsm_resample_kernel
 
+    def _scene_buffer(self, scene_data):
+        """The device copy of scene_data. A read-only array (the packed grids of a vdsl scene,
+        renderer.compile_scene) is uploaded once and kept while it is the one passed; a
+        writeable one may change between renders, so it is copied each time."""
+        import pyopencl as cl
+        mf = cl.mem_flags
+        kept = getattr(self, "_scene_kept", None)
+        if kept is not None and kept[0] is scene_data:
+            return kept[1]
+        data = (np.ascontiguousarray(scene_data) if scene_data is not None
+                else np.zeros(1, np.float32))
+        buf = cl.Buffer(self.ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=data)
+        if scene_data is not None and not scene_data.flags.writeable:
+            self._scene_kept = (scene_data, buf)
+        return buf
+
     def _render(self, params, ndsm, scene_data, progress=None, needed=None):
         import pyopencl as cl
         mf = cl.mem_flags
@@ -687,9 +714,7 @@ class CLScene(_Scene):
         store, nblocks = dsm_store(params, needed) if ndsm else (np.zeros(1, np.float32), 0)
         pbytes = np.frombuffer(bytes(params), dtype=np.uint8)   # after dsm_store's offsets
         d_p = cl.Buffer(self.ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=pbytes)
-        data = (np.ascontiguousarray(scene_data) if scene_data is not None
-                else np.zeros(1, np.float32))
-        d_scene = cl.Buffer(self.ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=data)
+        d_scene = self._scene_buffer(scene_data)
         st = np.zeros(8, dtype=np.int32)
         d_st = cl.Buffer(self.ctx, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=st)
         d_dsm = cl.Buffer(self.ctx, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=store)
@@ -736,10 +761,19 @@ def compile_scene(prelude: str, backend: str = "c", **kw) -> _Scene:
     """Compile a scene prelude with the marcher: backend "c" (kw: name, threads) or
     "opencl" (kw: context, options)."""
     if backend == "c":
-        return CScene(prelude, **kw)
-    if backend == "opencl":
-        return CLScene(prelude, **kw)
-    raise ValueError(f"unknown marcher backend {backend!r} (c | opencl)")
+        scene = CScene(prelude, **kw)
+    elif backend == "opencl":
+        scene = CLScene(prelude, **kw)
+    else:
+        raise ValueError(f"unknown marcher backend {backend!r} (c | opencl)")
+    scene.origin = prelude_origin(prelude)
+    return scene
+
+
+def prelude_origin(prelude: str) -> tuple:
+    """The scene frame a prelude declares (#define VDSL_SCENE_ORIGIN_X/Y/Z), (0, 0, 0) if none."""
+    found = dict(re.findall(r"^#define VDSL_SCENE_ORIGIN_([XYZ])\s+(\S+)", prelude, re.M))
+    return tuple(float(found.get(a, 0.0)) for a in "XYZ")
 
 
 # ------------------------------------------------------------------------------------------
