@@ -608,8 +608,9 @@ VDSL_INLINE int vdsl_frustum_jacobian(const VDSL_GLOBAL vdsl_frustum *f,
 #define VDSL_FRUSTUM_GRAD_CAP ((vdsl_real)1e30)
 VDSL_INLINE vdsl_real vdsl_frustum_cap(vdsl_real v)
 {
+    /* NaN (inf * 0 where 1/s or 1/dist overflowed near the eye) reads 0 */
     return v > VDSL_FRUSTUM_GRAD_CAP ? VDSL_FRUSTUM_GRAD_CAP
-                                     : (v < -VDSL_FRUSTUM_GRAD_CAP ? -VDSL_FRUSTUM_GRAD_CAP : v);
+         : (v < -VDSL_FRUSTUM_GRAD_CAP ? -VDSL_FRUSTUM_GRAD_CAP : (v == v ? v : (vdsl_real)0));
 }
 VDSL_INLINE void vdsl_frustum_gradient(const VDSL_GLOBAL vdsl_frustum *f,
                                        const VDSL_GLOBAL vdsl_grid_header *h,

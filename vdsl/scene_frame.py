@@ -29,70 +29,142 @@ from .ir.simplify import RULES
 FAR = 16.0
 
 
+FLT_MAX = 3.4028234663852886e38
+
+
 def _k(n: Node) -> bool:
     return n.op == "const"
 
 
-def _kplus(n: Node) -> bool:
-    """n is k + a with a constant k (the simplifier puts constants first)."""
-    return n.op == "add" and _k(n.args[0]) and not _k(n.args[1])
+def _ok(v: float) -> bool:
+    """A folded constant is used only if float32 code can spell it (no inf from overflow)."""
+    return math.isfinite(v) and abs(v) <= FLT_MAX
+
+
+def _split(n: Node):
+    """n as k + s·a with a constant k and s = ±1 (k + a or k - a; the simplifier puts
+    constants first), or None."""
+    if n.op in ("add", "sub") and _k(n.args[0]) and not _k(n.args[1]) and _ok(n.args[0].attr):
+        return n.args[0].attr, (1.0 if n.op == "add" else -1.0), n.args[1]
+    return None
+
+
+def _mk(k: float, s: float, a: Node) -> Node:
+    return B.add(k, a) if s > 0 else B.sub(k, a)
+
+
+def _comb(s1: float, a: Node, s2: float, b: Node) -> Node:
+    """s1·a + s2·b."""
+    if s1 > 0:
+        return B.add(a, b) if s2 > 0 else B.sub(a, b)
+    return B.sub(b, a) if s2 > 0 else B.neg(B.add(a, b))
+
+
+_AFFINE_OPS = ("add", "sub", "neg")
+_affine_memo: dict[int, tuple[Node, bool]] = {}
+
+
+def _affine(node: Node) -> bool:
+    """Built from the variables and constants by +, -, negation and products/quotients by a
+    constant: moving a constant past such a term only reorders exact cancellations. Past any
+    other term (abs(C + x), min, noise, a grid) it would not: abs(x) - x is exactly 0 when both
+    round C + x alike, but -C + (abs(C + x) - x) keeps abs's rounding (a review counterexample
+    rendered alpha 0 instead of 0.87 at 1e6)."""
+    stack = [node]
+    while stack:
+        n = stack[-1]
+        hit = _affine_memo.get(id(n))
+        if hit is not None and hit[0] is n:
+            stack.pop()
+            continue
+        if n.op in ("var", "const"):
+            _affine_memo[id(n)] = (n, n.op == "var" or _ok(n.attr))
+            stack.pop()
+            continue
+        if n.op in _AFFINE_OPS:
+            kids = n.args
+        elif n.op == "mul" and (_k(n.args[0]) or _k(n.args[1])):
+            kids = n.args
+        elif n.op == "div" and _k(n.args[1]):
+            kids = n.args[:1]
+        else:
+            _affine_memo[id(n)] = (n, False)
+            stack.pop()
+            continue
+        pending = [a for a in kids if not (id(a) in _affine_memo and _affine_memo[id(a)][0] is a)]
+        if pending:
+            stack.extend(pending)
+            continue
+        _affine_memo[id(n)] = (n, all(_affine_memo[id(a)][1] for a in kids))
+        stack.pop()
+    return _affine_memo[id(node)][1]
 
 
 # The rules pull constants to the top of sums, where they meet and fold: the frame's C + x
-# then cancels against the script's -c wherever the two end up in one sum.
+# then cancels against the script's -c wherever the two end up in one sum. Two constants may
+# always meet when one side is a bare constant (one rounding instead of two); a constant moves
+# past a non-constant term only when the terms are affine (see _affine).
 def _add(n):
-    """k1 + (k2 + a) -> (k1 + k2) + a; (k1 + a) + (k2 + b) -> (k1 + k2) + (a + b);
-    (k + a) + b -> k + (a + b) and a + (k + b) -> k + (a + b) for non-constant a, b."""
-    a, b = n.args
-    if _k(a) and _kplus(b):
-        return B.add(a.attr + b.args[0].attr, b.args[1])
-    if _kplus(a) and _kplus(b):
-        return B.add(a.args[0].attr + b.args[0].attr, B.add(a.args[1], b.args[1]))
-    if _kplus(a) and not _k(b):
-        return B.add(a.args[0], B.add(a.args[1], b))
-    if _kplus(b) and not _k(a):
-        return B.add(b.args[0], B.add(a, b.args[1]))
+    """k1 + (k2 ± a) -> (k1 + k2) ± a; (k1 ± a) + (k2 ± b) -> (k1 + k2) + (±a ± b);
+    (k ± a) + b -> k + (±a + b) for affine b (and mirrored)."""
+    x, y = n.args
+    sx, sy = _split(x), _split(y)
+    if _k(x) and sy and _ok(x.attr + sy[0]):
+        return _mk(x.attr + sy[0], sy[1], sy[2])
+    if sx and sy and _ok(sx[0] + sy[0]) and _affine(sx[2]) and _affine(sy[2]):
+        return B.add(sx[0] + sy[0], _comb(sx[1], sx[2], sy[1], sy[2]))
+    if sx and not _k(y) and _affine(y) and _affine(sx[2]):
+        return B.add(sx[0], _comb(sx[1], sx[2], 1.0, y))
+    if sy and not _k(x) and _affine(x) and _affine(sy[2]):
+        return B.add(sy[0], _comb(1.0, x, sy[1], sy[2]))
     return None
 
 
 def _sub(n):
-    """(k1 + a) - k2 -> (k1 - k2) + a; k2 - (k1 + a) -> (k2 - k1) - a; (k1 + a) - (k2 + b) ->
-    (k1 - k2) + (a - b); (k + a) - b -> k + (a - b); a - (k + b) -> -k + (a - b)."""
-    a, b = n.args
-    if _k(b) and _kplus(a):
-        return B.add(a.args[0].attr - b.attr, a.args[1])
-    if _k(a) and _kplus(b):
-        return B.sub(a.attr - b.args[0].attr, b.args[1])
-    if _kplus(a) and _kplus(b):
-        return B.add(a.args[0].attr - b.args[0].attr, B.sub(a.args[1], b.args[1]))
-    if _kplus(a) and not _k(b):
-        return B.add(a.args[0], B.sub(a.args[1], b))
-    if _kplus(b) and not _k(a):
-        return B.add(-b.args[0].attr, B.sub(a, b.args[1]))
+    """(k1 ± a) - k2 -> (k1 - k2) ± a; k2 - (k1 ± a) -> (k2 - k1) ∓ a; (k1 ± a) - (k2 ± b) ->
+    (k1 - k2) + (±a ∓ b); x - k -> -k + x (exact); (k ± a) - b and a - (k ± b) for affine
+    a, b."""
+    x, y = n.args
+    sx, sy = _split(x), _split(y)
+    if _k(y) and sx and _ok(sx[0] - y.attr):
+        return _mk(sx[0] - y.attr, sx[1], sx[2])
+    if _k(y) and not _k(x) and _ok(y.attr) and _affine(x):
+        return B.add(-y.attr, x)
+    if _k(x) and sy and _ok(x.attr - sy[0]):
+        return _mk(x.attr - sy[0], -sy[1], sy[2])
+    if sx and sy and _ok(sx[0] - sy[0]) and _affine(sx[2]) and _affine(sy[2]):
+        return B.add(sx[0] - sy[0], _comb(sx[1], sx[2], -sy[1], sy[2]))
+    if sx and not _k(y) and _affine(y) and _affine(sx[2]):
+        return B.add(sx[0], _comb(sx[1], sx[2], -1.0, y))
+    if sy and not _k(x) and _affine(x) and _affine(sy[2]):
+        return B.add(-sy[0], _comb(1.0, x, -sy[1], sy[2]))
     return None
 
 
 def _mul(n):
-    """k1 * (k2 + a) -> k1 k2 + k1 a: a scaled coordinate (0.6 x + 0.8 y - d) meets its offset."""
+    """k1·(k2 ± a) -> k1k2 ± k1·a: a scaled coordinate (0.6 x + 0.8 y - d) meets its offset."""
     a, b = n.args
-    if _k(a) and _kplus(b):
-        return B.add(a.attr * b.args[0].attr, B.mul(a, b.args[1]))
+    sb = _split(b)
+    if _k(a) and sb and _ok(a.attr) and _ok(a.attr * sb[0]):
+        return _mk(a.attr * sb[0], sb[1], B.mul(a, sb[2]))
     return None
 
 
 def _div(n):
-    """(k2 + a) / k1 -> k2/k1 + a/k1."""
+    """(k2 ± a)/k1 -> k2/k1 ± a/k1."""
     a, b = n.args
-    if _k(b) and b.attr != 0.0 and _kplus(a):
-        return B.add(a.args[0].attr / b.attr, B.div(a.args[1], b))
+    sa = _split(a)
+    if _k(b) and sa and _ok(b.attr) and b.attr != 0.0 and _ok(sa[0] / b.attr):
+        return _mk(sa[0] / b.attr, sa[1], B.div(sa[2], b))
     return None
 
 
 def _neg(n):
-    """-(k + a) -> -k - a."""
+    """-(k ± a) -> -k ∓ a."""
     (a,) = n.args
-    if _kplus(a):
-        return B.sub(-a.args[0].attr, a.args[1])
+    sa = _split(a)
+    if sa:
+        return _mk(-sa[0], -sa[1], sa[2])
     return None
 
 

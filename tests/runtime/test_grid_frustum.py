@@ -84,7 +84,10 @@ def test_frustum_gradient_channels_behind_camera_and_far_points():
                   near=1.0, far=7.0, res=(8, 8, 8))
     g0 = Grid((8, 8, 8), "dense", frustum=fr0)
     g0.stamp(lambda p: p[:, 0] + p[:, 2], ((-100,) * 3, (100,) * 3))
-    gr0 = g0.gradient(np.array([[10.0, 0, -1e-38], [0, 0, -2e-38], [1e-3, 0, -1e-30]]))
+    # (second review: just above the threshold |x - eye|^2 underflows, 1/dist = inf, and
+    # lateral/s overflows; the caps read those NaNs as 0)
+    gr0 = g0.gradient(np.array([[10.0, 0, -1e-38], [0, 0, -2e-38], [1e-3, 0, -1e-30],
+                                [0, 0, -1e-29], [0, 0, -1e-25], [1e30, 0, -1e-10]]))
     assert np.isfinite(gr0).all()
     g0.close()
 

@@ -68,8 +68,9 @@ scalar a = 0.6 * x.x + 0.8 * x.y - {1.4 * D!r}
 scalar b = (x.z - {D!r}) / 4 - (x.x - {D!r}) * 2
 sdf p = plane(point = ({D!r}, {D!r}, {D!r}), normal = (1, 2, 2))
 sdf r = rotate(translate(sphere(radius = 0.5), ({D + 0.5!r}, {D!r}, {D!r})), axis = (1, 1, 0), angle = 40 deg, about = ({D!r}, {D!r}, {D!r}))
+scalar q = {2 * D!r} - x.x - x.y
 volume v {{
-  density = ramp(intersect(r, p) + 0.01 * a * b - (x.y - {D!r}) * -(x.z + {-D!r}), 0, 0.2)
+  density = ramp(intersect(r, p) + 0.01 * a * b - (x.y - {D!r}) * -(x.z + {-D!r}) + 0.1 * q, 0, 0.2)
   color = rgb(1, 1, 1)
   bounds = aabb(({D - 1!r}, {D - 1!r}, {D - 1!r}), ({D + 1!r}, {D + 1!r}, {D + 1!r}))
 }}
@@ -150,3 +151,42 @@ def test_a_far_scene_refuses_world_objects(backend):
     with pytest.raises(ValueError, match="frame"):
         scene.render(camera, vols, lights, replace(settings, origin=(0.0, 0.0, 0.0)),
                      scene_data=getattr(scene, "scene_data", None))
+
+
+def _box_script(D: float, density: str) -> str:
+    return f"""
+volume v {{
+  density = {density}
+  color = rgb(1, 1, 1)
+  emission = rgb(1, 1, 1)
+  bounds = aabb(({D - 1!r}, {D - 1!r}, {D - 1!r}), ({D + 1!r}, {D + 1!r}, {D + 1!r}))
+}}
+camera main {{ eye = ({D + 0.3!r}, {D + 0.2!r}, {D + 4!r}); look_at = ({D!r}, {D!r}, {D!r}); fov = 30 deg }}
+render {{ width = 8; height = 8; step = 0.05; kappa = 1 }}
+"""
+
+
+def test_constants_never_move_past_non_affine_terms_regression():
+    """Review counterexample: abs(x) - x is exactly 0 in world float32 (both sides round C + x
+    alike); pulling C past abs gave -C + (abs(C + x) - x), off by ulp(1e6), and the density
+    max(0, 1 - 100 (abs(x) - x)) = 1 rendered alpha 0 instead of 0.86. The frame scene at 1e6
+    must render like the same box at 10 (no frame there: 10 < 16 x its half-size)."""
+    dens = "max(0.0, 1 - 100 * (abs(x.x) - x.x)) + 0 * min(x.y, {D!r})"
+    imgs = {D: render(vdsl.loads(_box_script(D, dens.format(D=D))), backend="c", progress=False)
+            for D in (10.0, 1e6)}
+    assert scene_origin(vdsl.loads(_box_script(1e6, dens.format(D=1e6)))) == (1e6, 1e6, 1e6)
+    a10, a6 = imgs[10.0].rgba[..., 3], imgs[1e6].rgba[..., 3]
+    assert a10.max() > 0.8
+    assert np.abs(a6 - a10).max() < 1e-4
+
+
+def test_folded_constants_stay_within_float32():
+    """k1·(k2 + a) -> k1k2 + k1·a only when k1k2 is a float32: a constant that overflows to inf
+    in float32 code would turn a finite product into inf·0 = NaN (review)."""
+    D = 1e6
+    prog = vdsl.loads(_box_script(D, f"ramp(1e30 * 1e30 * (x.x - {D!r} + 0.5) + 3e38 * (x.y - {D!r}), 0, 1)"))
+    (world, _, _), = lower_volumes(prog)
+    (frame, _, _), = frame_volumes(prog)[0]
+    big = lambda fv: {abs(n.attr) for n in topo_order(list(fv.comps))
+                      if n.op == "const" and abs(n.attr) > 3.4028234663852886e38}
+    assert big(frame) <= big(world)

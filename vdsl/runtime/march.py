@@ -691,9 +691,10 @@ class CLScene(_Scene):
         self._resample_k = self.program.vdsl_dsm_resample_kernel
 
     def _scene_buffer(self, scene_data):
-        """The device copy of scene_data. A read-only array (the packed grids of a vdsl scene,
-        renderer.compile_scene) is uploaded once and kept while it is the one passed; a
-        writeable one may change between renders, so it is copied each time."""
+        """The device copy of scene_data. The scene's own packed grids (`self.scene_data`, set
+        read-only by renderer.compile_scene) are uploaded once and kept; any other array may
+        change between renders (even a read-only view of a writeable one), so it is copied
+        each time."""
         import pyopencl as cl
         mf = cl.mem_flags
         kept = getattr(self, "_scene_kept", None)
@@ -702,7 +703,7 @@ class CLScene(_Scene):
         data = (np.ascontiguousarray(scene_data) if scene_data is not None
                 else np.zeros(1, np.float32))
         buf = cl.Buffer(self.ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=data)
-        if scene_data is not None and not scene_data.flags.writeable:
+        if scene_data is not None and scene_data is getattr(self, "scene_data", None):
             self._scene_kept = (scene_data, buf)
         return buf
 
@@ -773,7 +774,10 @@ def compile_scene(prelude: str, backend: str = "c", **kw) -> _Scene:
 def prelude_origin(prelude: str) -> tuple:
     """The scene frame a prelude declares (#define VDSL_SCENE_ORIGIN_X/Y/Z), (0, 0, 0) if none."""
     found = dict(re.findall(r"^#define VDSL_SCENE_ORIGIN_([XYZ])\s+(\S+)", prelude, re.M))
-    return tuple(float(found.get(a, 0.0)) for a in "XYZ")
+    try:   # vdsl writes Python float reprs; a hand-written prelude may say (1e6f)
+        return tuple(float(str(found.get(a, 0.0)).strip("()").rstrip("fF")) for a in "XYZ")
+    except ValueError:
+        raise ValueError(f"VDSL_SCENE_ORIGIN_* must be plain numbers, got {found}") from None
 
 
 # ------------------------------------------------------------------------------------------
