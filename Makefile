@@ -11,7 +11,7 @@ NAME    := $(basename $(notdir $(EXAMPLE)))
 $(STAMP): pyproject.toml
 	test -x $(VPY) || $(PY) -m venv $(VENV)
 	$(VPY) -m pip install -q --upgrade pip
-	$(VPY) -m pip install -q -e '.[dev]'
+	$(VPY) -m pip install -q -e '.[dev,plots]'
 	touch $(STAMP)
 
 venv: $(STAMP)
@@ -25,9 +25,8 @@ test: $(STAMP)
 	$(VPY) -m pytest tests
 
 # The figures of the seed as examples/fig_*.vol -> docs/images/gallery/*.png + docs/gallery.md.
-# matplotlib (the optional `plots` extra) draws the phase plots; without it they are skipped.
+# matplotlib (the `plots` extra, installed with the venv) draws the phase plots.
 gallery: $(STAMP)
-	$(VPY) -c "import matplotlib" 2>/dev/null || $(VPY) -m pip install -q -e '.[plots]' || echo "matplotlib unavailable: figs. 3.1-3.2 will be skipped"
 	$(VPY) benchmarks/gallery.py
 
 bench: $(STAMP)

@@ -1,9 +1,12 @@
-"""The machine line every benchmark page starts with."""
+"""What every benchmark page shares: the machine line it starts with, and writing it as its
+own section of docs/performance.md."""
 from __future__ import annotations
 
 import os
 import platform
+import re
 import subprocess
+from pathlib import Path
 
 
 def cpu_model() -> str:
@@ -20,3 +23,16 @@ def cpu_model() -> str:
 
 def describe() -> str:
     return f"{cpu_model()}, {os.cpu_count()} CPUs (lscpu)"
+
+
+def write_section(path: Path, text: str) -> None:
+    """Replace the section of path that text's first line ("## Name") heads, up to the next
+    "## " heading; append it if absent (create the file if missing)."""
+    heading = text.splitlines()[0]
+    doc = path.read_text() if path.exists() else "# Performance\n\n"
+    m = re.search(rf"^{re.escape(heading)}\n.*?(?=^## |\Z)", doc, re.M | re.S)
+    if m:
+        doc = doc[:m.start()] + text + "\n" + doc[m.end():]
+    else:
+        doc = doc.rstrip("\n") + "\n\n" + text + "\n"
+    path.write_text(doc)

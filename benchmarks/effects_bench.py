@@ -20,9 +20,9 @@ import time
 from pathlib import Path
 
 try:                      # imported as benchmarks.<name>, or run as a script from benchmarks/
-    from ._machine import describe
+    from ._machine import describe, write_section
 except ImportError:
-    from _machine import describe
+    from _machine import describe, write_section
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
@@ -126,16 +126,6 @@ def table(med, times, width, height, repeats) -> str:
     return "\n".join(lines)
 
 
-def write_section(text: str):
-    doc = DOC.read_text() if DOC.exists() else "# Performance\n"
-    pat = re.compile(r"^## Effects\n.*?(?=^## |\Z)", re.S | re.M)
-    if pat.search(doc):
-        doc = pat.sub(lambda _: text + "\n", doc, count=1)
-    else:
-        doc = doc.rstrip("\n") + "\n\n\n" + text + "\n"
-    DOC.write_text(doc)
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=3)
@@ -147,7 +137,7 @@ def main(argv=None) -> int:
     text = table(med, times, width, height, max(3, args.repeats))
     print(text)
     if not args.no_doc:
-        write_section(text)
+        write_section(DOC, text)
         print(f"wrote the section Effects of {DOC.relative_to(ROOT)}")
     return 0
 

@@ -37,6 +37,7 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from benchmarks._machine import write_section  # noqa: E402
 from benchmarks.prospero_bench import PROSPERO, tile_timings  # noqa: E402
 
 BACKENDS = ("llvm", "c", "opencl")
@@ -333,17 +334,6 @@ def to_markdown(mach: dict, pro: dict, pyro: dict, notes: list) -> str:
     if notes:
         L += ["Notes from this run:", ""] + [f"- {x}" for x in notes] + [""]
     return "\n".join(L)
-
-
-def write_section(path: Path, text: str) -> None:
-    """Replace the '## Fields' section of path (create the file if missing)."""
-    doc = path.read_text() if path.exists() else "# Performance\n\n"
-    m = re.search(r"^## Fields\n.*?(?=^## |\Z)", doc, re.M | re.S)
-    if m:
-        doc = doc[:m.start()] + text + "\n" + doc[m.end():]
-    else:
-        doc = doc.rstrip("\n") + "\n\n" + text + "\n"
-    path.write_text(doc)
 
 
 def main(quick: bool = False, out_dir=None, docs=None):

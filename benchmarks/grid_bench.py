@@ -38,6 +38,11 @@ from vdsl.backends.cbuild import load_library  # noqa: E402
 from vdsl.resources import runtime_dir  # noqa: E402
 from vdsl.runtime.grid import Grid  # noqa: E402
 
+try:                      # imported as benchmarks.<name>, or run as a script from benchmarks/
+    from ._machine import write_section
+except ImportError:
+    from _machine import write_section
+
 BENCH_C = r"""
 #define _POSIX_C_SOURCE 199309L
 #include <time.h>
@@ -392,20 +397,6 @@ def to_markdown(results, mach: str) -> str:
     out.append("The appendix-B sparse-vs-dense *render* comparison is its own section below.")
     out.append("")
     return "\n".join(lines + out)
-
-
-def write_section(path: Path, text: str):
-    """Replace the '## Grids' section of path (create the file if missing)."""
-    if path.exists():
-        doc = path.read_text()
-    else:
-        doc = "# Performance\n\n"
-    m = re.search(r"^## Grids\n.*?(?=^## |\Z)", doc, re.M | re.S)
-    if m:
-        doc = doc[:m.start()] + text + "\n" + doc[m.end():]
-    else:
-        doc = doc.rstrip("\n") + "\n\n" + text + "\n"
-    path.write_text(doc)
 
 
 def main():

@@ -55,7 +55,6 @@ def test_quick_study_writes_expected_csv(quick):
     assert len(orders) >= 10
     for name in ("step_error_time.png", "step_orders.png", "jitter.png", "threshold.png",
                  "interp.png", "fd.png", "dsm.png", "precision.png", "backends.png", "presets.png"):
-        pytest.importorskip("matplotlib")
         assert (out / name).stat().st_size > 1000, name
     assert seconds < 60, f"quick study took {seconds:.0f} s (budget 60 s)"
 

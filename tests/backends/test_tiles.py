@@ -3,10 +3,9 @@
 The reference for Prospero is an independent float32 evaluation of the same SSA in NumPy
 (IEEE add/sub/mul/sqrt and fmin/fmax are exactly rounded, so it is bit-identical to the LLVM
 and C backends); that equivalence itself is checked against the LLVM and C backends on the
-smaller expressions below, and on Prospero against the LLVM backend when VDSL_TILES_FULL=1
-(its compile takes about a minute). The mask must be identical, pixel for pixel.
+smaller expressions below, and on Prospero against the LLVM backend (its compile takes about
+3 s). The mask must be identical, pixel for pixel.
 """
-import os
 from pathlib import Path
 
 import numpy as np
@@ -99,8 +98,6 @@ def test_prospero_threads_and_sizes_agree(prospero, prospero_renderer):
         assert np.array_equal(r.render(256), base), sizes
 
 
-@pytest.mark.skipif(not os.environ.get("VDSL_TILES_FULL"), reason="set VDSL_TILES_FULL=1: the "
-                    "LLVM backend needs about a minute to compile Prospero")
 def test_prospero_equals_llvm_backend(prospero, prospero_renderer):
     n = 256
     f = prospero.field("prospero", backend="llvm")

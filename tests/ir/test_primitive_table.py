@@ -1,4 +1,6 @@
 """Every primitive fills every slot of the one table, and the slots agree with each other."""
+import math
+
 import numpy as np
 import pytest
 
@@ -80,7 +82,8 @@ def test_hash_consing_makes_equal_structures_identical():
     b = B.add(B.mul(X, Y), B.sin(Z))
     assert a is b
     assert B.const(0.0) is not B.const(-0.0)
-    assert B.const(float("nan")) is B.const(float("nan"))
+    nan1, nan2 = B.const(float("nan")), B.const(math.nan)   # NaN != NaN: keyed by its bits
+    assert nan1 is nan2
     assert make("hashgrad", (X, Y, Z), (1, 0)) is not make("hashgrad", (X, Y, Z), (1, 1))
 
 
