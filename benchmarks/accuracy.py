@@ -619,7 +619,7 @@ class Study:
     PRESET_SCENES = ("quad_box", "uniform_sphere", "cloud")
 
     def preset_study(self):
-        from vdsl.quality import QUALITIES, apply_quality
+        from vdsl.scene.quality import QUALITIES, apply_quality
         for scene in self.PRESET_SCENES:
             if self.quick and scene == "uniform_sphere":
                 continue
@@ -917,7 +917,7 @@ def _t(r):
 
 
 def render_doc(study: Study) -> str:
-    from vdsl.quality import PRESETS
+    from vdsl.scene.quality import PRESETS
     rows, notes = study.rows, study.notes
     W, Wa = study.W, study.Wa
 
@@ -1301,7 +1301,7 @@ def render_doc(study: Study) -> str:
     thr_save = (1 - t1["t_median"] / t4["t_median"]) if t1 and t4 else None
     A("## 9. Quality presets: `--quality draft|preview|final`")
     A("")
-    A("`vdsl/quality.py`. A preset rewrites the loaded program's render settings (the script "
+    A("`vdsl/scene/quality.py`. A preset rewrites the loaded program's render settings (the script "
       "text is not touched); step and DSM voxel are **relative to the script's own values** — "
       "the author's step encodes the scene's feature size, which a preset cannot know — the rest "
       "is absolute.")
@@ -1343,7 +1343,7 @@ def render_doc(study: Study) -> str:
     A("")
     A("Use: `vdslc render scene.vol -o out.exr --quality preview`, or "
       "`vdsl.render(prog, quality=\"preview\")`; in Python also "
-      "`vdsl.quality.apply_quality(prog, \"preview\")` → a new Program.")
+      "`vdsl.scene.quality.apply_quality(prog, \"preview\")` → a new Program.")
     A("")
     A("## Reproducing")
     A("")

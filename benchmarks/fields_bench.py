@@ -121,7 +121,7 @@ def _field(prog, name: str, be: str):
         return prog.field(name, backend=be)
     from vdsl.backends.opencl import OpenCLExecutable
     from vdsl.codegen.emit import FieldIR
-    from vdsl.program import Field
+    from vdsl.api.program import Field
     fir = prog.ir(name)
     exes: dict = {}
 

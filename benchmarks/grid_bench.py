@@ -34,8 +34,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from vdsl.backends.cbuild import load_library  # noqa: E402
-from vdsl.resources import runtime_dir  # noqa: E402
+from vdsl.toolchain.cbuild import load_library  # noqa: E402
+from vdsl.core.resources import runtime_dir  # noqa: E402
 from vdsl.runtime.grid import Grid  # noqa: E402
 
 try:                      # imported as benchmarks.<name>, or run as a script from benchmarks/

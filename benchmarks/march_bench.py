@@ -35,7 +35,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from vdsl.image import read_exr  # noqa: E402
+from vdsl.formats.image import read_exr  # noqa: E402
 from vdsl.runtime import march as M  # noqa: E402
 
 N = 128
@@ -207,7 +207,7 @@ def main():
     results["vdsl_c_dsm_bytes"] = {"sparse": img.stats.dsm_bytes, "dense": img.stats.dsm_dense_bytes,
                                    "blocks": img.stats.dsm_blocks}
     imgs["c_dsm"] = img.rgba
-    from vdsl.image import Image
+    from vdsl.formats.image import Image
     Image(vdb_img).write_png(out / "vdb.png")
 
     def diff(a, b):

@@ -1,4 +1,4 @@
-"""vdsl.image: EXR round trip with metadata, PNG preview, atomic writes."""
+"""vdsl.formats.image: EXR round trip with metadata, PNG preview, atomic writes."""
 from __future__ import annotations
 
 import os
@@ -6,7 +6,7 @@ import os
 import numpy as np
 import pytest
 
-from vdsl.image import Image, read_exr
+from vdsl.formats.image import Image, read_exr
 
 
 def _img():
@@ -73,7 +73,7 @@ def test_shape_checked():
 def test_written_files_honour_the_umask(tmp_path):
     import os
     import numpy as np
-    from vdsl.image import Image
+    from vdsl.formats.image import Image
     old = os.umask(0o022)
     try:
         p = Image(np.zeros((2, 2, 4), np.float32)).write(tmp_path / "a.exr")

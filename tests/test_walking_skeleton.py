@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import vdsl
-from vdsl.image import read_exr
+from vdsl.formats.image import read_exr
 
 ROOT = Path(__file__).resolve().parents[1]
 SPHERE = ROOT / "examples" / "sphere.vol"

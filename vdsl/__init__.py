@@ -1,9 +1,9 @@
 """vdsl: a compiler for volumetric fields (see README.md and docs/)."""
 from __future__ import annotations
 
-from .errors import (InternalError, VolError, VolKindError, VolNameError, VolRenderError,
+from vdsl.core.errors import (InternalError, VolError, VolKindError, VolNameError, VolRenderError,
                      VolSyntaxError, VolValueError)
-from .program import Field, Program, load, loads
+from vdsl.api.program import Field, Program, load, loads
 
 __version__ = "0.1.0"
 __all__ = ["load", "loads", "Program", "Field", "VolError", "VolSyntaxError", "VolKindError",
@@ -11,16 +11,16 @@ __all__ = ["load", "loads", "Program", "Field", "VolError", "VolSyntaxError", "V
 
 
 def render(prog, **kw):
-    from .renderer import render as _render
+    from vdsl.rendering.frame import render as _render
     return _render(prog, **kw)
 
 
 def render_sequence(path_or_text, frames, output_pattern, **kw):
     """Render frames of a script to files, on a Dask cluster or in process (docs/distributed.md)."""
-    from .distributed import render_sequence as _render_sequence
+    from vdsl.rendering.sequence import render_sequence as _render_sequence
     return _render_sequence(path_or_text, frames, output_pattern, **kw)
 
 
 def import_vm(path):
-    from .ir.vm import import_vm as _import
+    from vdsl.api.program import import_vm as _import
     return _import(path)

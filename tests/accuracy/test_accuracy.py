@@ -19,7 +19,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 import vdsl  # noqa: E402
-from vdsl.quality import PRESETS, QUALITIES, apply_quality, preset  # noqa: E402
+from vdsl.scene.quality import PRESETS, QUALITIES, apply_quality, preset  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -126,7 +126,7 @@ def test_apply_quality_rewrites_settings_not_the_program():
 
 
 def test_presets_render_and_order_by_time_and_error():
-    from vdsl import renderer as R
+    from vdsl.rendering import frame as R
     prog = vdsl.loads(SCENE)
     imgs = {}
     for q in QUALITIES:
@@ -154,7 +154,7 @@ def test_quality_presets_reach_vdsl_render_and_vdslc_render(tmp_path):
 
     import vdsl
     from vdsl.cli import main
-    from vdsl.image import read_exr
+    from vdsl.formats.image import read_exr
     sphere = Path(__file__).resolve().parents[2] / "examples" / "sphere.vol"
     prog = vdsl.load(sphere)
     base = vdsl.render(prog, width=16, height=16)

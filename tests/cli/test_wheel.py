@@ -20,7 +20,7 @@ def test_wheel_installs_and_checks_outside_the_checkout(tmp_path):
                     "-q", "-w", str(dist), str(ROOT)], check=True, capture_output=True, text=True)
     (wheel,) = dist.glob("vdsl-*.whl")
     names = zipfile.ZipFile(wheel).namelist()
-    for needed in ("vdsl/grammar/vol.lark", "vdsl/runtime_c/vdsl_platform.h", "vdsl/cli.py"):
+    for needed in ("vdsl/grammar/vol.lark", "vdsl/runtime_c/vdsl_platform.h", "vdsl/cli/main.py"):
         assert needed in names, needed
     env_dir = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(env_dir)], check=True)

@@ -5,7 +5,7 @@ import sys
 import pytest
 
 from vdsl.cli import main
-from vdsl.distributed import (FrameSpecError, expand_pattern, output_paths, parse_frames,
+from vdsl.rendering.sequence import (FrameSpecError, expand_pattern, output_paths, parse_frames,
                               parse_tiles, tile_rects)
 
 
@@ -111,7 +111,7 @@ def test_cli_sequence_on_local_cluster_with_tiles(scene_file, tmp_path, capsys):
     import numpy as np
 
     import vdsl
-    from vdsl.image import read_exr
+    from vdsl.formats.image import read_exr
     rc, err = _run(["render", str(scene_file), "--frames", "1-3:2", "--workers", "2", "--tiles",
                     "2x2", "-o", str(tmp_path / "w.####.exr"), "--stats", "-D", "speed=2"], capsys)
     assert rc == 0, err

@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 
 import vdsl
-from vdsl.distributed import cache_info, render_sequence
-from vdsl.image import read_exr
+from vdsl.rendering.sequence import cache_info, render_sequence
+from vdsl.formats.image import read_exr
 
 from .conftest import SCENE
 from .faults import Both, Count, FailOnce
@@ -41,7 +41,7 @@ def test_tiled_frame_bit_for_bit_in_process(tmp_path, tiles):
     ref = _reference(2)
     assert got.dtype == ref.dtype and got.shape == ref.shape
     assert np.array_equal(got.view(np.uint32), ref.view(np.uint32))   # bit for bit
-    assert res.tiles == len(__import__("vdsl.distributed", fromlist=["x"]).tile_rects(
+    assert res.tiles == len(__import__("vdsl.rendering.sequence", fromlist=["x"]).tile_rects(
         23, 17, *[int(v) for v in (tiles.split("x") + ["1"])[:2]]))
 
 
@@ -119,7 +119,7 @@ def test_exception_is_retried(client, tmp_path):
 
 
 def test_failure_after_retries_is_reported(client, tmp_path):
-    from vdsl.distributed import SequenceError
+    from vdsl.rendering.sequence import SequenceError
     with pytest.raises(SequenceError, match="1 of 2 frames failed"):
         render_sequence(SCENE, "0-1", tmp_path / "x.####.exr", client=client, progress=False,
                         retries=0, hook=FailOnce(tmp_path, frame=1, stage="start", how="raise"))
@@ -127,7 +127,7 @@ def test_failure_after_retries_is_reported(client, tmp_path):
 
 
 def test_unreachable_scheduler(tmp_path):
-    from vdsl.distributed import SchedulerUnreachable
+    from vdsl.rendering.sequence import SchedulerUnreachable
     with pytest.raises(SchedulerUnreachable, match="cannot reach the Dask scheduler"):
         render_sequence(SCENE, "0-1", tmp_path / "u.####.exr", scheduler="tcp://127.0.0.1:9",
                         connect_timeout=1, progress=False)

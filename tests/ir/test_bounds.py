@@ -5,8 +5,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import vdsl
-from vdsl.bounds import infer_bounds
-from vdsl.scene_codegen import lower_volumes
+from vdsl.scene.bounds import infer_bounds
+from vdsl.scene.volumes import lower_volumes
 
 SHAPES = [
     "sphere(radius = {r}, center = ({a}, {b}, {c}))",

@@ -88,7 +88,7 @@ def test_hash_consing_makes_equal_structures_identical():
 
 
 def test_every_language_form_has_a_lowering_rule():
-    """One signature (vdsl/lang/signatures.py) and one builder (vdsl/ir/library.py) per form."""
-    from vdsl.ir.library import BUILDERS
+    """One signature (vdsl/lang/signatures.py) and one builder (vdsl/lowering/library.py) per form."""
+    from vdsl.lowering.library import BUILDERS
     from vdsl.lang.signatures import FORMS
     assert set(FORMS) == set(BUILDERS)

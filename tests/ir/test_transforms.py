@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import vdsl
-from vdsl.ir.library import rotation_matrix
+from vdsl.lowering.library import rotation_matrix
 
 BASES = {  # one field per kind; each law is checked against the base evaluated by hand
     "scalar": "scalar f = sin(2 * x.x) * cos(x.y) + x.z * x.z",

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import vdsl
-from vdsl.errors import VolSyntaxError
+from vdsl.core.errors import VolSyntaxError
 
 VM = Path(__file__).resolve().parents[3] / "shared" / "data" / "prospero" / "prospero.vm"
 needs_vm = pytest.mark.skipif(not VM.exists(), reason="../shared/data/prospero is not beside the checkout")

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import pytest
 
-from vdsl.errors import VolError
+from vdsl.core.errors import VolError
 from vdsl.lang.check import check
 from vdsl.lang.infer import ExprChecker
 from vdsl.lang.parse import parse, parse_expr

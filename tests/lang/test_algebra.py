@@ -3,7 +3,7 @@ import itertools
 
 import pytest
 
-from vdsl.errors import VolKindError
+from vdsl.core.errors import VolKindError
 from vdsl.lang.kinds import KINDS, RULES, SDF_IF_CONST
 
 from .conftest import kind_of

@@ -1,7 +1,7 @@
 """Diagnostics: FILE:LINE:COL, the source line and a caret; all independent errors reported."""
 import pytest
 
-from vdsl.errors import VolError, VolKindError, VolNameError, VolSyntaxError
+from vdsl.core.errors import VolError, VolKindError, VolNameError, VolSyntaxError
 from vdsl.lang.check import check, describe, parse_define
 from vdsl.lang.parse import parse
 

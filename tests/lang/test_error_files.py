@@ -3,7 +3,7 @@ from pathlib import Path
 
 import pytest
 
-from vdsl.errors import VolError
+from vdsl.core.errors import VolError
 from vdsl.lang.check import check
 from vdsl.lang.parse import parse
 

@@ -3,8 +3,8 @@ import math
 
 import pytest
 
-from vdsl.errors import VolError, VolNameError, VolValueError
-from vdsl.lang import values as V
+from vdsl.core.errors import VolError, VolNameError, VolValueError
+from vdsl.model import values as V
 from vdsl.lang.signatures import CONTEXT, FORMS, OPTIONAL, REQUIRED, FieldDefault, is_field_type
 
 from .conftest import checked, kind_of, one_error

@@ -1,7 +1,7 @@
 """Grammar: statements, separators, precedence, and the spans every node carries."""
 import pytest
 
-from vdsl.errors import Span, VolSyntaxError
+from vdsl.core.errors import Span, VolSyntaxError
 from vdsl.lang import ast
 from vdsl.lang.parse import parse, parse_expr
 

@@ -5,7 +5,7 @@ from pathlib import Path
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from vdsl.errors import VolError
+from vdsl.core.errors import VolError
 from vdsl.lang.check import check
 from vdsl.lang.parse import parse
 

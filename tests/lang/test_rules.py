@@ -1,7 +1,7 @@
 """grad, composition, transforms (table 1.1) and which operations keep an sdf an sdf."""
 import pytest
 
-from vdsl.errors import VolKindError
+from vdsl.core.errors import VolKindError
 from vdsl.lang.kinds import KINDS
 
 from .conftest import checked, kind_of, one_error

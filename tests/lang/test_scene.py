@@ -3,8 +3,8 @@ import math
 
 import pytest
 
-from vdsl.errors import VolNameError, VolValueError
-from vdsl.lang import values as V
+from vdsl.core.errors import VolNameError, VolValueError
+from vdsl.model import values as V
 from vdsl.lang.scene import RenderSettings
 
 from .conftest import checked, errors, one_error

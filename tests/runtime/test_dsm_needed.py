@@ -3,7 +3,7 @@ as with every block allocated."""
 import numpy as np
 
 import vdsl
-from vdsl import renderer
+from vdsl.rendering import frame as renderer
 from vdsl.runtime import march as M
 
 SCENE = """

@@ -5,7 +5,7 @@ import time
 import numpy as np
 import pytest
 
-from vdsl.backends.cbuild import load_library
+from vdsl.toolchain.cbuild import load_library
 from vdsl.runtime import gridmath as gm
 from vdsl.runtime.grid import Frustum, Grid
 

@@ -3,8 +3,8 @@ import subprocess
 
 import pytest
 
-from vdsl.backends.cbuild import compiler
-from vdsl.resources import runtime_dir
+from vdsl.toolchain.cbuild import compiler
+from vdsl.core.resources import runtime_dir
 
 
 @pytest.mark.parametrize("flags", [[], ["-DVDSL_GRID_DOUBLE"]], ids=["float", "double"])

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from vdsl.resources import kernels_dir, runtime_dir
+from vdsl.core.resources import kernels_dir, runtime_dir
 import ctypes
 
 from vdsl.runtime.grid import Frustum, Grid
@@ -12,7 +12,7 @@ cl = pytest.importorskip("pyopencl")
 
 @pytest.fixture(scope="module")
 def program():
-    from vdsl.runtime.opencl_device import get_context, get_queue
+    from vdsl.toolchain.opencl_device import get_context, get_queue
     ctx = get_context()
     src = (kernels_dir() / "grid.cl").read_text()
     prg = cl.Program(ctx, src).build(options=["-I", str(runtime_dir())])

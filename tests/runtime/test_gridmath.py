@@ -4,7 +4,7 @@ from fractions import Fraction as F
 import numpy as np
 import pytest
 
-from vdsl.resources import runtime_dir
+from vdsl.core.resources import runtime_dir
 from vdsl.runtime import gridmath as gm
 
 

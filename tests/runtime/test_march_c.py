@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import subprocess
 
-from vdsl.backends.cbuild import compiler
-from vdsl.resources import runtime_dir
+from vdsl.toolchain.cbuild import compiler
+from vdsl.core.resources import runtime_dir
 
 
 def test_march_c_program(tmp_path):

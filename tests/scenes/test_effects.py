@@ -1,5 +1,5 @@
 """Effects: from a base scene, adding or removing ONE effect changes exactly the expected lines
-of the emitted kernel (the scene prelude, vdsl.scene_codegen.prelude), compared with difflib;
+of the emitted kernel (the scene prelude, vdsl.scene.prelude.prelude), compared with difflib;
 and `vdslc emit FILE --explain` names each effect with the file:line that asked for it."""
 import difflib
 import re
@@ -9,7 +9,7 @@ import pytest
 
 import vdsl
 from vdsl.cli import main
-from vdsl.scene_codegen import prelude
+from vdsl.scene.prelude import prelude
 
 DENSITY = "ramp(ball, 0, 0.1)"
 VARYING = "rgb(0.9, 0.8, 0.7) * ramp(ball, 0, 0.5)"

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import vdsl
-from vdsl.renderer import compile_scene, scene_objects
+from vdsl.rendering.frame import compile_scene, scene_objects
 
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLES = sorted((ROOT / "examples").glob("*.vol"))

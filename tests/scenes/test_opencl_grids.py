@@ -13,7 +13,7 @@ import pytest
 
 import vdsl
 from vdsl.ir import gridref
-from vdsl.renderer import compile_scene
+from vdsl.rendering.frame import compile_scene
 
 ROOT = Path(__file__).resolve().parents[2]
 CL_TOL = 2e-4   # absolute, as tests/runtime/test_march.py (float32, different compilers / FMA)

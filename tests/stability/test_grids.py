@@ -110,10 +110,10 @@ def test_nonfinite_replaced_counts_each_replacement(kind, dtype):
 
 
 def test_stamp_from_the_language_warns_with_the_count():
-    """The stamper (vdsl/grids.py) reports replaced values: 1/(x - 1/16) is Inf on exactly one
+    """The stamper (vdsl/scene/stamping.py) reports replaced values: 1/(x - 1/16) is Inf on exactly one
     plane of samples (x = 1/16 = sample 8 of 16 at voxel 1/8), 16 x 16 of them."""
     import vdsl
-    from vdsl.grids import GridWarning
+    from vdsl.scene.stamping import GridWarning
     src = ("scalar p = 1 / (x.x - 0.0625)\nscalar g = stamp(p, grid = sparse(voxel = 0.125, "
            "block = 4), bounds = aabb((-1, -1, -1), (1, 1, 1)))\n")
     with pytest.warns(GridWarning, match=r"stamp\(\): 256 grid value"):

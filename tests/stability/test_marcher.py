@@ -136,7 +136,7 @@ def test_hg_g_equal_one_is_refused():
     with pytest.raises(ValueError):
         M.make_params(CAM, [UNIT], [], M.RenderSettings(phase=("hg", 1.0)))
     import vdsl
-    from vdsl.errors import VolError
+    from vdsl.core.errors import VolError
     with pytest.raises(VolError, match=r"\(-1, 1\)"):
         vdsl.loads("render { phase = hg(-1) }")
 

@@ -6,7 +6,7 @@ import sys
 import numpy as np
 
 import vdsl
-from vdsl.renderer import render
+from vdsl.rendering.frame import render
 
 SRC = """
 volume v { density = log(x.x) + 1; emission = rgb(1, 1, 1); bounds = aabb((-1, -1, -1), (1, 1, 1)) }
@@ -36,7 +36,7 @@ def test_vdslc_render_warns_on_stderr(tmp_path):
 
 
 def test_zero_area_is_a_clear_error(tmp_path):
-    from vdsl.errors import VolError
+    from vdsl.core.errors import VolError
     import pytest
     with pytest.raises(VolError, match="width"):
         vdsl.loads(SRC.replace("width = 12", "width = 0"))

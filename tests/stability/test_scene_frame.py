@@ -1,4 +1,4 @@
-"""Scenes far from the origin: the scene frame (vdsl/scene_frame.py, docs/stability.md §7).
+"""Scenes far from the origin: the scene frame (vdsl/scene/frame.py, docs/stability.md §7).
 
 The truth for a far scene is the same scene at the origin: a translation changes nothing in
 the mathematics, so a float32 render at (D, D, D) must equal the float32 render at 0 to far
@@ -13,9 +13,10 @@ from hypothesis import strategies as st
 import vdsl
 from vdsl.ir.evaluate import evaluate
 from vdsl.ir.node import topo_order
-from vdsl.renderer import render
-from vdsl.scene_codegen import frame_volumes, lower_volumes
-from vdsl.scene_frame import frame_origin, scene_origin
+from vdsl.rendering.frame import render
+from vdsl.scene.frame import frame_volumes
+from vdsl.scene.volumes import lower_volumes
+from vdsl.scene.frame import frame_origin, scene_origin
 
 from ._util import FAST
 
@@ -143,7 +144,7 @@ def test_a_far_scene_refuses_world_objects(backend):
     default origin) is an error, not a silently misplaced image."""
     from dataclasses import replace
 
-    from vdsl.renderer import compile_scene, scene_objects
+    from vdsl.rendering.frame import compile_scene, scene_objects
     prog = vdsl.loads(script(1e6, light=False))
     scene, _ = compile_scene(prog, backend)
     camera, vols, lights, settings = scene_objects(prog)

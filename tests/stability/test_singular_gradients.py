@@ -111,7 +111,7 @@ def test_normalize_tiny_zero_and_huge(backend, precision, dx, dy, dz, scale):
 def test_normalize_regression_tiny_vector():
     """Found while writing these tests: normalize((1e-20, 0, 0)) in float32 had a Jacobian of
     -inf and NaN (|x|^2 = 1e-40 is subnormal, 1/|x|^3 overflows), and normalize((1e20, 0, 0))
-    was 0 (|x|^2 overflows).  Fixed by dividing by max |x_i| first (vdsl/ir/library.py)."""
+    was 0 (|x|^2 overflows).  Fixed by dividing by max |x_i| first (vdsl/lowering/library.py)."""
     for backend, precision in COMBOS:
         f = field(SHAPES, "n", backend, precision)
         for p in ([1e-20, 0, 0], [1e20, 0, 0], [0, -3e-25, 4e-25]):

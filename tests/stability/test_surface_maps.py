@@ -58,7 +58,7 @@ def test_npt_jacobian_regression_at_critical_points():
     """Found while writing these tests: the Jacobians of npt/inpt at the sphere centre and the
     saddle, and grad(redistance(...)) at the centre and everywhere for a function without a
     surface, were NaN on every backend: select(g2 > 0, f / g2, 0) differentiates the unchosen
-    branch as 0 * (f / g2) / g2 = 0/0.  Fixed with a safe divisor (vdsl/ir/library.py)."""
+    branch as 0 * (f / g2) / g2 = 0/0.  Fixed with a safe divisor (vdsl/lowering/library.py)."""
     for backend, precision in COMBOS:
         for name, p in (("n_sph", [0, 0, 0]), ("i_sad", [0, 0, 0.001]),
                         ("r_bowl", [1, 0, 0]), ("r_sph", [0, 0, 0])):

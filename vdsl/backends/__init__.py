@@ -6,13 +6,13 @@ BACKENDS = ("llvm", "c", "opencl", "numpy")
 
 def compile_fields(fields, backend: str, precision: str = "float32"):
     if backend == "c":
-        from .c import compile_c as comp
+        from vdsl.backends.c import compile_c as comp
     elif backend == "llvm":
-        from .llvm_jit import compile_llvm as comp
+        from vdsl.backends.llvm_jit import compile_llvm as comp
     elif backend == "opencl":
-        from .opencl import compile_opencl as comp
+        from vdsl.backends.opencl import compile_opencl as comp
     elif backend == "numpy":
-        from .numpy_ref import compile_numpy as comp
+        from vdsl.backends.numpy_ref import compile_numpy as comp
     else:
         raise ValueError(f"unknown backend {backend!r}; choose one of {', '.join(BACKENDS)}")
     return comp(fields, precision)

@@ -5,9 +5,9 @@ import ctypes
 
 import numpy as np
 
-from ..codegen.emit import FieldIR, emit_source, entry_names
-from .base import DTYPE, Executable, split_run
-from .cbuild import load_library
+from vdsl.codegen.emit import FieldIR, emit_source, entry_names
+from vdsl.backends.base import DTYPE, Executable, split_run
+from vdsl.toolchain.cbuild import load_library
 
 _CT = {"float32": ctypes.c_float, "float64": ctypes.c_double}
 
@@ -16,7 +16,7 @@ def bind_grids(lib) -> None:
     """Point a generated library's gridded fields at the grid runtime and the stamped grids."""
     if not hasattr(lib, "vdsl_bind_grids"):
         return
-    from ..ir import gridref
+    from vdsl.ir import gridref
     sample, grad = gridref.entry_addresses()
     n = len(gridref._grids)
     table = (ctypes.c_void_p * max(n, 1))(*[gridref.grid_address(i) for i in range(n)])

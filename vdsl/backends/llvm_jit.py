@@ -12,10 +12,10 @@ import threading
 import llvmlite.binding as llvm
 import numpy as np
 
-from ..codegen.emit import FieldIR, entry_names
-from ..codegen.llvm import emit_module
-from ..errors import InternalError
-from .base import DTYPE, Executable, split_run
+from vdsl.codegen.emit import FieldIR, entry_names
+from vdsl.codegen.llvm import emit_module
+from vdsl.core.errors import InternalError
+from vdsl.backends.base import DTYPE, Executable, split_run
 
 _init_lock = threading.Lock()
 _initialised = False
@@ -48,7 +48,7 @@ class LLVMLibrary(Executable):
         except RuntimeError as exc:  # invalid generated IR is vdsl's bug: keep the evidence
             import hashlib
 
-            from .cbuild import cache_dir
+            from vdsl.toolchain.cbuild import cache_dir
             path = cache_dir() / f"failed-{hashlib.sha256(self.ir_text.encode()).hexdigest()[:16]}.ll"
             path.write_text(self.ir_text)
             raise InternalError(f"generated LLVM IR is invalid; it is saved in {path}\n{str(exc)[:2000]}") from None

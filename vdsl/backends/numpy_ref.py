@@ -3,9 +3,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..codegen.emit import FieldIR, entry_names
-from ..ir.evaluate import evaluate
-from .base import Executable
+from vdsl.codegen.emit import FieldIR, entry_names
+from vdsl.ir.evaluate import evaluate
+from vdsl.backends.base import Executable
 
 
 class NumpyExecutable(Executable):

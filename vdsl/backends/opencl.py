@@ -1,6 +1,6 @@
 """The OpenCL backend: generated OpenCL C, built by pyopencl on the chosen device.
 
-PoCL's CPU device by default (vdsl/runtime/opencl_device.py; VDSL_OPENCL_DEVICE overrides);
+PoCL's CPU device by default (vdsl/toolchain/opencl_device.py; VDSL_OPENCL_DEVICE overrides);
 on a GPU the same kernels run unchanged. Built binaries are cached on disk by pyopencl, in
 vdsl's cache folder, keyed by the source's hash.
 
@@ -16,12 +16,12 @@ from dataclasses import replace
 
 import numpy as np
 
-from ..codegen.emit import FieldIR, emit_source, entry_plans
-from ..codegen.cstyle import UnsupportedInDialect
-from ..errors import InternalError, VolError
-from ..runtime.opencl_device import get_context, get_queue, prefers_simd
-from .base import DTYPE, Executable
-from .cbuild import cache_dir
+from vdsl.codegen.emit import FieldIR, emit_source, entry_plans
+from vdsl.codegen.cstyle import UnsupportedInDialect
+from vdsl.core.errors import InternalError, VolError
+from vdsl.toolchain.opencl_device import get_context, get_queue, prefers_simd
+from vdsl.backends.base import DTYPE, Executable
+from vdsl.toolchain.cbuild import cache_dir
 
 
 # Work-group sizes, fixed: PoCL generates a kernel's work-group code once per local size (and
@@ -47,7 +47,7 @@ def build_program(source: str, options: list[str] | None = None):
 def grid_buffers(ctx, gids) -> list:
     """Device buffers (header, index, data) of each grid in gids, in the kernels' order."""
     import pyopencl as cl
-    from ..ir import gridref
+    from vdsl.ir import gridref
     mf = cl.mem_flags
     return [cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=a)
             for g in gids for a in gridref.cl_arrays(g)]

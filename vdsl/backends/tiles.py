@@ -33,8 +33,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..codegen.ssa import linearise
-from ..ir.node import Node
+from vdsl.codegen.ssa import linearise
+from vdsl.ir.node import Node
 
 # keep in sync with runtime_c/tape.h
 OPCODES = {name: i for i, name in enumerate([
@@ -77,8 +77,8 @@ def library():
     global _lib
     if _lib is not None:
         return _lib
-    from ..resources import runtime_dir
-    from .cbuild import load_library
+    from vdsl.core.resources import runtime_dir
+    from vdsl.toolchain.cbuild import load_library
     rt = runtime_dir()
     lib = load_library({"tape.c": (rt / "tape.c").read_text()}, name="vdsl_tape",
                        include_dirs=[rt], extra_flags=["-pthread", "-ffp-contract=off", "-mprefer-vector-width=512"])
@@ -246,7 +246,7 @@ def pixel_points(n: int, extent: float = 1.0, z: float = 0.0) -> np.ndarray:
 
 def _root_of(src, field: str | None):
     """(IR root, description, brute-force evaluator factory) of a Program, FieldIR or Node."""
-    from ..codegen.emit import FieldIR
+    from vdsl.codegen.emit import FieldIR
     if isinstance(src, Node):
         fir = FieldIR("f", "scalar", (src,), None)
         return src, lambda: _compile_brute(fir)
@@ -267,8 +267,8 @@ def _root_of(src, field: str | None):
 
 
 def _compile_brute(fir):
-    from ..program import Field
-    from . import compile_fields
+    from vdsl.backends import compile_fields
+    from vdsl.backends.field import Field
     return Field(fir, compile_fields([fir], "llvm", "float32"))
 
 

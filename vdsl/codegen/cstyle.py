@@ -20,9 +20,9 @@ import re
 from dataclasses import dataclass
 from typing import Callable
 
-from ..ir import gridref as G
-from ..ir.primitives import C_HELPERS, PRIMITIVES
-from .ssa import SSA
+from vdsl.ir import gridref as G
+from vdsl.ir.primitives import C_HELPERS, PRIMITIVES
+from vdsl.codegen.ssa import SSA
 
 _MATH = re.compile(r"\$([a-z]+)")
 

@@ -8,9 +8,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ..ir.node import Node
-from .cstyle import DIALECTS, grid_ids, helpers_for, render_entries, render_point, vectorisable
-from .ssa import SSA, linearise
+from vdsl.ir.node import Node
+from vdsl.codegen.cstyle import DIALECTS, grid_ids, helpers_for, render_entries, render_point, vectorisable
+from vdsl.codegen.ssa import SSA, linearise
 
 NCOMP = {"scalar": 1, "sdf": 1, "vector": 3, "color": 3, "matrix": 9}
 

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 from llvmlite import ir
 
-from .emit import FieldIR, linearised
-from .ssa import SSA
+from vdsl.codegen.emit import FieldIR, linearised
+from vdsl.codegen.ssa import SSA
 
 _REAL = {"float32": ir.FloatType(), "float64": ir.DoubleType()}
 
@@ -38,7 +38,7 @@ class _Ctx:
 
 
 def _body(cg: _Ctx, ssa: SSA, coords) -> list:
-    from ..ir.primitives import PRIMITIVES
+    from vdsl.ir.primitives import PRIMITIVES
     vals: dict[int, object] = {}
 
     def operand(node):

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from ..ir.node import Node, topo_order
+from vdsl.ir.node import Node, topo_order
 
 MAX_INLINE_DEPTH = 24  # keep generated expressions shallow enough for every C compiler
 

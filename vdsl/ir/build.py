@@ -5,7 +5,7 @@ rule builds is what it says.
 """
 from __future__ import annotations
 
-from .node import Node, const, make
+from vdsl.ir.node import Node, const, make
 
 ZERO = const(0.0)
 ONE = const(1.0)

@@ -8,9 +8,9 @@ The result is a DAG that shares the primal: its size is the cheap-gradient bound
 """
 from __future__ import annotations
 
-from . import build as B
-from .node import VARS, Node, topo_order
-from .primitives import PRIMITIVES
+from vdsl.ir import build as B
+from vdsl.ir.node import VARS, Node, topo_order
+from vdsl.ir.primitives import PRIMITIVES
 
 
 def _depends(order: list[Node]) -> set[int]:

@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .node import topo_order
-from .primitives import PRIMITIVES
+from vdsl.ir.node import topo_order
+from vdsl.ir.primitives import PRIMITIVES
 
 
 def evaluate(roots, points) -> list[np.ndarray]:

@@ -7,9 +7,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from . import build as B
-from .node import VARS, Node
-from .rewrite import substitute
+from vdsl.ir import build as B
+from vdsl.ir.node import VARS, Node
+from vdsl.ir.rewrite import substitute
 
 NCOMP = {"scalar": 1, "sdf": 1, "vector": 3, "color": 3, "matrix": 9}
 

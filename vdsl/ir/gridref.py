@@ -46,7 +46,7 @@ def gradient(gid, x, y, z, axis: int, interp: int, boundary: int, fd_order: int)
 
 def entry_addresses() -> tuple[int, int]:
     """Addresses of vdsl_grid_sample_many and vdsl_grid_gradient_many (float32 runtime)."""
-    from ..runtime.grid import library
+    from vdsl.runtime.grid import library
     lib = library(False)
     return (ctypes.cast(lib.vdsl_grid_sample_many, ctypes.c_void_p).value,
             ctypes.cast(lib.vdsl_grid_gradient_many, ctypes.c_void_p).value)
@@ -91,8 +91,8 @@ def cl_header() -> str:
     program source is self-contained and its cache key covers the lookups. Placed before the
     field prelude; its float32 `vdsl_real` is renamed `vdsl_grid_real`, since a float64 field
     still reads the float32 payload."""
-    from ..resources import runtime_dir
-    from ..runtime.march import inline_includes
+    from vdsl.core.resources import runtime_dir
+    from vdsl.runtime.march import inline_includes
     text = inline_includes('#include "grid_lookup.h"\n', [runtime_dir()])
     return f"#define vdsl_real vdsl_grid_real\n{text}\n#undef vdsl_real\n"
 

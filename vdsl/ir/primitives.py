@@ -26,9 +26,9 @@ from typing import Callable
 
 import numpy as np
 
-from . import build as B
-from . import gridref as G
-from . import hashgrad as H
+from vdsl.ir import build as B
+from vdsl.ir import gridref as G
+from vdsl.ir import hashgrad as H
 
 Interval = tuple[np.ndarray, np.ndarray]
 

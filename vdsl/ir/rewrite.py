@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from typing import Callable, Iterable
 
-from .node import Node, make
+from vdsl.ir.node import Node, make
 
 Rule = Callable[[Node], "Node | None"]
 MAX_CHAIN = 64

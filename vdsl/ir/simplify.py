@@ -15,10 +15,10 @@ import math
 
 import numpy as np
 
-from . import build as B
-from .node import Node, const
-from .primitives import PRIMITIVES, TOTAL_OPS
-from .rewrite import Rewriter, rewrite
+from vdsl.ir import build as B
+from vdsl.ir.node import Node, const
+from vdsl.ir.primitives import PRIMITIVES, TOTAL_OPS
+from vdsl.ir.rewrite import Rewriter, rewrite
 
 _finite_memo: dict[int, tuple[Node, bool]] = {}
 

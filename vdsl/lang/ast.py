@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Union
 
-from vdsl.errors import Span
+from vdsl.core.errors import Span
 
 
 @dataclass(frozen=True)

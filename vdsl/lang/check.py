@@ -50,7 +50,7 @@ import re
 import sys
 from contextlib import contextmanager
 
-from vdsl.errors import Span, VolError, VolKindError, VolNameError, VolValueError, combine
+from vdsl.core.errors import Span, VolError, VolKindError, VolNameError, VolValueError, combine
 from vdsl.lang import ast
 from vdsl.lang import kinds as K
 from vdsl.lang.fold import BadConstant, NotConstant

@@ -11,10 +11,10 @@ import difflib
 import math
 from dataclasses import dataclass
 
-from vdsl.errors import Span, VolError, VolKindError, VolNameError, VolValueError
+from vdsl.core.errors import Span, VolError, VolKindError, VolNameError, VolValueError
 from vdsl.lang import ast
 from vdsl.lang import kinds as K
-from vdsl.lang import values as V
+from vdsl.model import values as V
 from vdsl.lang.fold import BadConstant, NotConstant, fold
 from vdsl.lang.signatures import (CONTEXT, CONTEXT_TYPES, FORMS, OPTIONAL, REQUIRED, FieldDefault,
                                   Form, P, is_field_type)

@@ -8,56 +8,15 @@ AST nodes. Nesting deeper than MAX_DEPTH is refused so later (recursive) passes 
 """
 from __future__ import annotations
 
-from functools import lru_cache
-
-from lark import Lark, Token, Transformer_NonRecursive, Tree, v_args
+from lark import Token, Transformer_NonRecursive, Tree, v_args
 from lark.exceptions import LarkError, UnexpectedInput, VisitError
 
-from vdsl import resources
-from vdsl.errors import Span, VolError, VolSyntaxError
+from vdsl.core.errors import Span, VolError, VolSyntaxError
 from vdsl.lang import ast
+from vdsl.lang.grammar import parser
+from vdsl.lang.syntax import friendly
 
 MAX_DEPTH = 200
-
-# After these tokens a newline does not end the statement: the expression continues.
-_CONTINUES = {"PLUS", "MINUS", "STAR", "SLASH", "AT", "CIRCUMFLEX", "EQUAL", "COMMA", "DOT",
-              "LPAR", "LSQB"}
-
-
-class Separators:
-    """Turns runs of newlines / ';' into one _SEP where they can end an item."""
-    always_accept = ("_NL", "SEMI")
-
-    def process(self, stream):
-        depth = 0
-        pending = None
-        prev = None
-        for tok in stream:
-            t = tok.type
-            if t in ("_NL", "SEMI"):
-                if t == "_NL" and (depth > 0 or prev in _CONTINUES):
-                    continue
-                if prev is None or prev == "LBRACE" or pending is not None:
-                    continue
-                pending = Token.new_borrow_pos("_SEP", tok.value, tok)
-                continue
-            if t in ("LPAR", "LSQB"):
-                depth += 1
-            elif t in ("RPAR", "RSQB"):
-                depth = max(0, depth - 1)
-            if pending is not None and t != "RBRACE":
-                yield pending
-            pending = None
-            prev = t
-            yield tok
-
-
-@lru_cache(maxsize=1)
-def parser() -> Lark:
-    text = (resources.grammar_dir() / "vol.lark").read_text()
-    return Lark(text, parser="lalr", lexer="basic", propagate_positions=True,
-                postlex=Separators(), maybe_placeholders=True)
-
 
 def _span(meta) -> Span:
     if getattr(meta, "empty", True):
@@ -173,7 +132,6 @@ def _too_deep(tree: Tree) -> Tree | None:
 
 def parse(text: str, filename: str = "<string>") -> ast.Program:
     """Parse a .vol script. Raises VolSyntaxError (located, with a friendly message)."""
-    from vdsl.lang.syntax import friendly
     if not isinstance(text, str):
         raise VolSyntaxError("a script must be text", filename=filename)
     try:

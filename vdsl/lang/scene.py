@@ -9,9 +9,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from vdsl.errors import NOWHERE, Span
+from vdsl.core.errors import NOWHERE, Span
 from vdsl.lang import ast
-from vdsl.lang import values as V
+from vdsl.model import values as V
 from vdsl.lang.signatures import NONZERO, OPTIONAL, REQUIRED, FieldDefault, P, Range, ge, gt
 
 SETTINGS: dict[str, tuple[P, ...]] = {

@@ -17,7 +17,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Callable
 
-from vdsl.lang import values as V
+from vdsl.model import values as V
 
 
 class _Marker:

@@ -6,7 +6,8 @@ import difflib
 from lark import Token
 from lark.exceptions import UnexpectedCharacters, UnexpectedInput, UnexpectedToken
 
-from vdsl.errors import Span, VolSyntaxError
+from vdsl.core.errors import Span, VolSyntaxError
+from vdsl.lang.grammar import parser
 
 KINDS = ("scalar", "vector", "matrix", "color", "sdf")
 _STATEMENT_KEYWORDS = {"PARAM", "SCALAR", "VECTOR", "MATRIX", "SDF", "VOLUME", "LIGHT",
@@ -58,7 +59,6 @@ def _describe_expected(expected: set[str]) -> str:
 
 
 def _tokens_before(text: str, pos: int) -> list[Token]:
-    from vdsl.lang.parse import parser
     out = []
     try:
         for tok in parser().lex(text):
@@ -156,7 +156,6 @@ def _in_context(expected: set[str], opened: list[Token]) -> set[str]:
 
 
 def _next_token(text: str, tok: Token) -> Token | None:
-    from vdsl.lang.parse import parser
     try:
         for t in parser().lex(text[tok.end_pos:]):
             return t if t.type != "_SEP" else None

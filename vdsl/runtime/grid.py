@@ -20,8 +20,8 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from ..backends.cbuild import load_library
-from ..resources import runtime_dir
+from vdsl.toolchain.cbuild import load_library
+from vdsl.core.resources import runtime_dir
 
 KINDS = {"dense": 0, "sparse1": 1, "one": 1, "one-level": 1, "sparse2": 2, "two": 2,
          "two-level": 2}

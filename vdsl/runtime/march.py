@@ -2,7 +2,7 @@
 
 A *scene prelude* (C text, see runtime_c/march.h) defines the effect switches and the scene
 functions; `compile_scene(prelude, backend="c"|"opencl")` builds it with the marcher and returns
-a scene whose `render(...)` gives a `vdsl.image.Image`.
+a scene whose `render(...)` gives a `vdsl.formats.image.Image`.
 
     scene = compile_scene(prelude, backend="c")
     img = scene.render(Camera(eye=(0, 0, 4), look_at=(0, 0, 0), fov=math.radians(40)),
@@ -14,7 +14,7 @@ a scene whose `render(...)` gives a `vdsl.image.Image`.
 
 The C backend renders row ranges from `threads` Python threads (ctypes releases the GIL); the
 OpenCL backend runs one work-item per pixel on the device chosen by
-vdsl.runtime.opencl_device (VDSL_OPENCL_DEVICE overrides; PoCL's CPU device by default).
+vdsl.toolchain.opencl_device (VDSL_OPENCL_DEVICE overrides; PoCL's CPU device by default).
 """
 from __future__ import annotations
 
@@ -30,9 +30,9 @@ from typing import Sequence
 
 import numpy as np
 
-from ..backends.cbuild import load_library
-from ..errors import InternalError
-from ..resources import kernels_dir, runtime_dir
+from vdsl.toolchain.cbuild import load_library
+from vdsl.core.errors import InternalError
+from vdsl.core.resources import kernels_dir, runtime_dir
 
 MAX_LIGHTS = 16
 MAX_VOLUMES = 16
@@ -164,7 +164,7 @@ class RenderSettings:
     phase: tuple = ("isotropic",)    # ("isotropic",) | ("hg", g) | ("ff", mu, n) (runtime values)
     seed: int = 0
     frame: int = 0
-    # the scene frame (vdsl/scene_frame.py): camera, volumes and lights are given relative to
+    # the scene frame (vdsl/scene/frame.py): camera, volumes and lights are given relative to
     # this world point, and the scene functions take frame coordinates; what the render
     # reports (first NaN location, image metadata) is made world again
     origin: tuple = (0.0, 0.0, 0.0)
@@ -311,7 +311,7 @@ def _build_cl(ctx, source: str, options: list[str]):
     import hashlib
 
     import pyopencl as cl
-    from ..backends.cbuild import cache_dir
+    from vdsl.toolchain.cbuild import cache_dir
     folder = cache_dir() / "opencl"
     folder.mkdir(parents=True, exist_ok=True)
     try:
@@ -323,8 +323,8 @@ def _build_cl(ctx, source: str, options: list[str]):
 
 
 def get_cl_context():
-    """The OpenCL context (vdsl.runtime.opencl_device, shared with the OpenCL backend)."""
-    from .opencl_device import get_context
+    """The OpenCL context (vdsl.toolchain.opencl_device, shared with the OpenCL backend)."""
+    from vdsl.toolchain.opencl_device import get_context
     return get_context()
 
 
@@ -510,7 +510,7 @@ class _Scene:
             raise ValueError(f"this scene was compiled in the frame at {self.origin} (its "
                              f"prelude's VDSL_SCENE_ORIGIN_*), but the render settings say "
                              f"{tuple(settings.origin)}: give RenderSettings(origin=...) and "
-                             f"objects relative to it (vdsl.renderer.scene_objects does)")
+                             f"objects relative to it (vdsl.rendering.frame.scene_objects does)")
     keep_dsm = False     # True: keep the DSM store of the last render as last_dsm (copied back
                          # from the device for OpenCL); off, so cached scenes do not hold it
 
@@ -528,7 +528,7 @@ class _Scene:
         """progress: None, or a callable(rows_done) called as bands of rows finish (C only).
         dsm_needed: None, or a callable(params) -> {light: bool block mask} of the DSM blocks
         a lookup can reach (see dsm_store; default: all blocks)."""
-        from ..image import Image
+        from vdsl.formats.image import Image
         settings = settings or RenderSettings()
         self._check(volumes, lights)
         self.check_frame(settings)

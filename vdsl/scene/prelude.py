@@ -13,35 +13,13 @@ functions hand the point functions pointers into it (`prelude_and_data`).
 """
 from __future__ import annotations
 
-from .codegen.cstyle import DIALECTS, grid_ids, helpers_for, render_point
-from .codegen.ssa import linearise
-from .ir import gridref
-from .ir.fieldvalue import FieldValue
-from .ir.simplify import simplifier, simplify
-from .scene_effects import PHASES, SHADOWS, TRANSMITTANCES, Effects, derive
+from vdsl.codegen.cstyle import DIALECTS, grid_ids, helpers_for, render_point
+from vdsl.codegen.ssa import linearise
+from vdsl.ir import gridref
+from vdsl.scene.effects import PHASES, SHADOWS, TRANSMITTANCES, Effects, derive
+from vdsl.scene.frame import frame_volumes
 
 WHITE = None
-
-
-def lower_volumes(program):
-    """Per volume: (density, colour, emission or None), simplified FieldValues."""
-    low = program._lowerer
-    rw = simplifier()
-    out = []
-    for v in program.checked.volumes:
-        def s(expr, kind):
-            fv = low.value(expr)
-            return FieldValue(kind, tuple(simplify(fv.comps, rw)))
-        out.append((s(v.density, "scalar"), s(v.color, "color"),
-                    s(v.emission, "color") if v.emission is not None else None))
-    return out
-
-
-def frame_volumes(program):
-    """lower_volumes in the scene frame (vdsl/scene_frame.py): what the marcher evaluates."""
-    from .scene_frame import scene_origin, to_frame
-    origin = scene_origin(program)
-    return [tuple(to_frame(list(v), origin)) for v in lower_volumes(program)], origin
 
 
 def _shadow_macro(shadows) -> str:

@@ -12,13 +12,13 @@ import math
 import time
 import warnings
 
-from .errors import NOWHERE, VolRenderError
-from .ir import build as B
-from .ir import gridref
-from .ir.evaluate import interval
-from .ir.fieldvalue import FieldValue
-from .ir.node import VARS
-from .ir.simplify import simplify
+from vdsl.core.errors import NOWHERE, VolRenderError
+from vdsl.ir import build as B
+from vdsl.ir import gridref
+from vdsl.ir.evaluate import interval
+from vdsl.ir.fieldvalue import FieldValue
+from vdsl.ir.node import VARS
+from vdsl.ir.simplify import simplify
 
 
 class GridWarning(UserWarning):
@@ -34,14 +34,14 @@ BLEND_NAMES = {"add": "add", "replace": "replace", "max": "max", "min": "min", "
 def _bounds(node, given):
     if given is not None:
         return tuple(given.lo), tuple(given.hi)
-    from .bounds import infer_bounds
+    from vdsl.scene.bounds import infer_bounds
     return infer_bounds(B.abs_(node))   # where the field can differ from the background 0
 
 
 def _stamp_component(node, spec, lo, hi, blend, kind_label):
-    from .backends.c import compile_c
-    from .codegen.emit import FieldIR
-    from .runtime.grid import Grid
+    from vdsl.backends.c import compile_c
+    from vdsl.codegen.emit import FieldIR
+    from vdsl.runtime.grid import Grid
     key = (id(node), spec, lo, hi, blend)
     if key in _cache:
         return _cache[key]
@@ -67,7 +67,7 @@ def _stamp_component(node, spec, lo, hi, blend, kind_label):
             tally["decided"] += 1
         return float(ilo[0]), float(ihi[0])
 
-    from .runtime.grid import nonfinite_replaced
+    from vdsl.runtime.grid import nonfinite_replaced
     replaced = nonfinite_replaced()
     t0 = time.perf_counter()
     grid.stamp(exe.address("vdsl_stamp"), (lo, hi), blend=BLEND_NAMES[blend.mode],

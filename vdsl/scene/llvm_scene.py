@@ -8,11 +8,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from .backends.llvm_jit import LLVMLibrary
-from .codegen.emit import FieldIR
-from .runtime import march as M
-from .scene_codegen import frame_volumes, switches
-from .scene_effects import derive
+from vdsl.backends.llvm_jit import LLVMLibrary
+from vdsl.codegen.emit import FieldIR
+from vdsl.runtime import march as M
+from vdsl.scene.frame import frame_volumes
+from vdsl.scene.prelude import switches
+from vdsl.scene.effects import derive
 
 _CALL = ("  VDSL_REAL p[3] = {{x, y, z}};\n"
          "  ((vdsl_llvm_fn)(uintptr_t)scene[3 * v + {slot}])(p, {out}, 1);\n")
@@ -45,7 +46,7 @@ def compile_llvm_scene(prog, precision: str, threads: int):
         fields.append(FieldIR(f"vol{i}_color", "color", col.comps, None))
         if emi is not None:
             fields.append(FieldIR(f"vol{i}_emission", "color", emi.comps, None))
-    from .ir import build as B
+    from vdsl.ir import build as B
     fields.append(FieldIR("zero", "color", (B.ZERO,) * 3, None))  # emission of volumes without any
     lib = LLVMLibrary(fields, precision)
     table = np.zeros(3 * len(vols), dtype=np.uint64)

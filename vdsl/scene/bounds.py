@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .ir.evaluate import interval
+from vdsl.ir.evaluate import interval
 
 START = 1.0e4        # half-size of the first cube: scenes beyond 10 km need explicit bounds
 MAX_CELLS = 60_000   # cells kept per level before refinement stops (the bound stays sound)

@@ -11,11 +11,11 @@ import math
 
 import numpy as np
 
-from . import build as B
-from .diff import gradient, jacobian
-from .fieldvalue import (FieldValue, const_vec, mat_mat, mat_vec, outer, scalar, transpose, vcross,
+from vdsl.ir import build as B
+from vdsl.ir.diff import gradient, jacobian
+from vdsl.ir.fieldvalue import (FieldValue, const_vec, mat_mat, mat_vec, outer, scalar, transpose, vcross,
                          vdot, vlen, vscale, vsub)
-from .node import VARS
+from vdsl.ir.node import VARS
 
 # ---- small helpers ----------------------------------------------------------------------------
 

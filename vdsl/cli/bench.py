@@ -9,13 +9,13 @@ import importlib
 import sys
 from pathlib import Path
 
-from .errors import VolError
+from vdsl.core.errors import VolError
 
 SCRIPTS = {"fields": "fields_bench", "accuracy": "accuracy"}
 
 
 def run_bench(what: str, quick: bool = False, out: str = "out/bench") -> int:
-    root = Path(__file__).resolve().parent.parent
+    root = Path(__file__).resolve().parents[2]   # the checkout (vdsl/cli/bench.py)
     if not (root / "benchmarks" / f"{SCRIPTS[what]}.py").exists():
         raise VolError(f"benchmarks/{SCRIPTS[what]}.py not found: `vdslc bench` runs from a vdsl checkout",
                        None, "<command line>")

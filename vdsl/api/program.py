@@ -10,16 +10,15 @@ import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
-from .backends import BACKENDS, compile_fields
-from .backends.base import PRECISIONS
-from .codegen.emit import FieldIR, NCOMP
-from .errors import VolError, VolKindError, VolNameError
-from .ir.diff import gradient, jacobian
-from .ir.lower import Lowerer
-from .ir.node import count_nodes
-from .ir.simplify import simplifier, simplify
+from vdsl.backends import BACKENDS, compile_fields
+from vdsl.backends.field import Field
+from vdsl.backends.base import PRECISIONS
+from vdsl.codegen.emit import FieldIR
+from vdsl.core.errors import VolError, VolNameError
+from vdsl.ir.diff import gradient, jacobian
+from vdsl.lowering.lower import Lowerer
+from vdsl.ir.node import count_nodes
+from vdsl.ir.simplify import simplifier, simplify
 
 
 
@@ -120,8 +119,8 @@ class Program:
         return Field(fir, compiled, precision)
 
     def emit(self, target: str = "c", field: str | None = None, precision: str = "float32") -> str:
-        from .codegen.emit import emit_header, emit_source
-        from .codegen.llvm import emit_llvm
+        from vdsl.codegen.emit import emit_header, emit_source
+        from vdsl.codegen.llvm import emit_llvm
         if field is None and getattr(self.checked, "volumes", None):
             return self.emit_scene(target, precision)
         names = [field] if field else list(self.checked.decls)
@@ -140,14 +139,15 @@ class Program:
     def emit_scene(self, target: str = "c", precision: str = "float32") -> str:
         """The scene's kernels: the prelude the marcher (runtime_c/march.c) is compiled with, for
         C and OpenCL; for LLVM, the volumes' density/colour/emission entries."""
-        from .scene_codegen import frame_volumes, prelude
+        from vdsl.scene.frame import frame_volumes
+        from vdsl.scene.prelude import prelude
         if target in ("c", "opencl"):
             text, _ = prelude(self, target, precision)
             main = '#include "march.c"' if target == "c" else '#include "march.cl"'
             return (text + f"\n/* Compile with -I runtime_c{' -I kernels' if target == 'opencl' else ''}: */\n"
                     f"{main}\n")
         if target == "llvm":
-            from .codegen.llvm import emit_llvm
+            from vdsl.codegen.llvm import emit_llvm
             firs = []
             for i, (d, c, e) in enumerate(frame_volumes(self)[0]):
                 firs.append(FieldIR(f"vol{i}_density", "scalar", d.comps, None))
@@ -171,38 +171,11 @@ class _Prelowered:
         return self._fields[name]
 
 
-class Field:
-    """A compiled field: f(points) and f.grad(points) over (N, 3) arrays."""
-
-    def __init__(self, fir: FieldIR, compiled, precision: str):
-        self.ir = fir
-        self.name, self.kind = fir.name, fir.kind
-        self._compiled = compiled
-        self.precision = precision
-
-    @staticmethod
-    def _shape(out: np.ndarray, k: int) -> np.ndarray:
-        if k == 1:
-            return out[:, 0]
-        if k == 9:
-            return out.reshape(-1, 3, 3)
-        return out
-
-    def __call__(self, points) -> np.ndarray:
-        return self._shape(self._compiled("value").run(f"vdsl_{self.name}", points), NCOMP[self.kind])
-
-    def grad(self, points) -> np.ndarray:
-        if self.ir.grad is None:
-            raise VolKindError(f"grad of a {self.kind} field is not defined: seed §1.2 never needs "
-                               f"gradients of colour or matrix fields", None, "<api>")
-        return self._shape(self._compiled("grad").run(f"vdsl_{self.name}_grad", points), len(self.ir.grad))
-
-
 def loads(text: str, name: str = "<string>", **params) -> Program:
-    from .lang.check import check
-    from .lang.parse import parse
+    from vdsl.lang.check import check
+    from vdsl.lang.parse import parse
     checked = check(parse(text, filename=name), overrides={k: float(v) for k, v in params.items()})
-    from .grids import stamper
+    from vdsl.scene.stamping import stamper
     return Program(checked, stamper=stamper)
 
 
@@ -215,3 +188,11 @@ def load(path, **params) -> Program:
     except UnicodeDecodeError:
         raise VolError(f"{p} is not UTF-8 text", None, str(p)) from None
     return loads(text, name=str(path), **params)
+
+
+def import_vm(path, name: str | None = None) -> Program:
+    """A Program with one scalar field from a Prospero `.vm` file (lowering/vm.py), named after
+    the file's stem unless `name` is given, positive inside."""
+    from vdsl.lowering.vm import read_vm
+    fname, field, text = read_vm(path, name)
+    return Program.from_fields({fname: field}, filename=str(path), source=text)

@@ -12,7 +12,7 @@ import sys
 
 import numpy as np
 
-from .errors import InternalError, VolError
+from vdsl.core.errors import InternalError, VolError
 
 
 class _Parser(argparse.ArgumentParser):
@@ -22,22 +22,14 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(2)
 
 
-def _defines(items) -> dict[str, float]:
-    from .lang.check import parse_define
-    out = {}
-    for text in items or ():
-        name, value = parse_define(text)
-        out[name] = value
-    return out
-
-
 def _load(args):
-    from .program import load
-    return load(args.file, **_defines(getattr(args, "define", None)))
+    from vdsl.api.program import load
+    from vdsl.cli.render import defines
+    return load(args.file, **defines(getattr(args, "define", None)))
 
 
 def cmd_check(args) -> int:
-    from .lang.check import describe
+    from vdsl.lang.check import describe
     prog = _load(args)
     width = max((len(n) for n, _ in describe(prog.checked)), default=0)
     for name, kind in describe(prog.checked):
@@ -55,11 +47,11 @@ def cmd_emit(args) -> int:
             g = "-" if s.grad_nodes is None else f"{s.grad_nodes:>11}  {s.grad_nodes_simplified:>10}"
             print(f"{n:<16} {s.kind:<7} {s.nodes:>5}  {s.nodes_simplified:>10}  {g}", file=sys.stderr)
     if args.explain:
-        from .scene_effects import explain
+        from vdsl.scene.effects import explain
         print(explain(prog), file=sys.stderr)
     text = prog.emit(args.target, field=args.field, precision=args.precision)
     if args.output:
-        from .fileio import atomic_write_text
+        from vdsl.core.fileio import atomic_write_text
         atomic_write_text(args.output, text)
         if args.target == "c" and (args.field or not getattr(prog.checked, "volumes", None)):
             hdr = os.path.splitext(args.output)[0] + ".h"
@@ -93,14 +85,14 @@ def cmd_eval(args) -> int:
 def cmd_render(args) -> int:
     if (args.frames is not None or args.tiles is not None or args.scheduler is not None
             or args.workers is not None):
-        from .distributed import render_cli as sequence_cli   # docs/distributed.md
-        return sequence_cli(args)
-    from .renderer import render_cli
-    return render_cli(args)
+        from vdsl.cli.render import render_frames   # docs/distributed.md
+        return render_frames(args)
+    from vdsl.cli.render import render_frame
+    return render_frame(args)
 
 
 def _frames_arg(text: str) -> str:
-    from .distributed import FrameSpecError, parse_frames
+    from vdsl.rendering.sequence import FrameSpecError, parse_frames
     try:
         parse_frames(text)
     except FrameSpecError as exc:
@@ -109,7 +101,7 @@ def _frames_arg(text: str) -> str:
 
 
 def _tiles_arg(text: str) -> str:
-    from .distributed import FrameSpecError, parse_tiles
+    from vdsl.rendering.sequence import FrameSpecError, parse_tiles
     try:
         parse_tiles(text)
     except FrameSpecError as exc:
@@ -118,7 +110,7 @@ def _tiles_arg(text: str) -> str:
 
 
 def cmd_bench(args) -> int:
-    from .bench import run_bench
+    from vdsl.cli.bench import run_bench
     return run_bench(args.what, quick=args.quick, out=args.output)
 
 

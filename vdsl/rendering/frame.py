@@ -15,10 +15,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import NOWHERE, VolRenderError
-from .runtime import march as M
-from .scene_codegen import frame_volumes, prelude, prelude_and_data
-from .scene_frame import objects_to_frame, scene_origin, volume_boxes
+from vdsl.core.errors import NOWHERE, VolRenderError
+from vdsl.runtime import march as M
+from vdsl.scene.frame import frame_volumes, objects_to_frame, scene_origin
+from vdsl.scene.prelude import prelude, prelude_and_data
+from vdsl.scene.volumes import volume_boxes
 
 _scenes: dict[tuple, object] = {}
 
@@ -68,7 +69,7 @@ def scene_objects(prog, width=None, height=None):
     settings = M.RenderSettings(width=w, height=h, step=r.step, kappa=r.kappa,
                                 threshold=r.threshold, phase=phase, shadow_step=r.shadow_step,
                                 frame=int(prog.params.get("frame", 0)))
-    # the marcher works in the scene frame, like the prelude's fields (vdsl/scene_frame.py)
+    # the marcher works in the scene frame, like the prelude's fields (vdsl/scene/frame.py)
     camera, vols, lights, settings = objects_to_frame(camera, vols, lights, settings, scene_origin(prog))
     return camera, vols, lights, settings
 
@@ -80,7 +81,7 @@ def compile_scene(prog, backend: str = "c", precision: str = "float32", threads:
     if hit is not None:
         return hit
     if backend == "c":
-        from .backends.c import bind_grids
+        from vdsl.backends.c import bind_grids
         text, eff = prelude(prog, "c", precision)
         scene = M.compile_scene(text, "c", threads=threads or os.cpu_count() or 2)
         bind_grids(scene.lib)
@@ -92,7 +93,7 @@ def compile_scene(prog, backend: str = "c", precision: str = "float32", threads:
             data.flags.writeable = False   # fixed: CLScene keeps its device copy across renders
             scene.scene_data = data
     elif backend == "llvm":
-        from .scene_llvm import compile_llvm_scene
+        from vdsl.scene.llvm_scene import compile_llvm_scene
         scene, eff = compile_llvm_scene(prog, precision, threads or os.cpu_count() or 2)
     else:
         raise ValueError(f"unknown render backend {backend!r}; choose c, opencl or llvm")
@@ -113,7 +114,7 @@ def dsm_blocks_needed(prog, vols, params) -> dict:
     covered them)."""
     import itertools
 
-    from .ir.evaluate import interval
+    from vdsl.ir.evaluate import interval
     dens = [d.s for d, _, _ in frame_volumes(prog)[0]]   # vols and params are in the frame
     B = M.DSM_BLOCK
     out = {}
@@ -187,11 +188,11 @@ def render(prog, backend: str = "c", width: int | None = None, height: int | Non
            precision: str | None = None, threads: int | None = None, timings: Timings | None = None,
            progress: bool | None = None, quality: str | None = None):
     if quality is not None:
-        from .quality import apply_quality
+        from vdsl.scene.quality import apply_quality
         prog = apply_quality(prog, quality)   # a new Program (and cache key) with the preset's settings
     timings = timings or Timings()
     precision = precision or prog.checked.render.precision or "float32"
-    from .grids import STAMP_SECONDS
+    from vdsl.scene.stamping import STAMP_SECONDS
     t0, s0 = time.perf_counter(), STAMP_SECONDS[0]
     camera, vols, lights, settings = scene_objects(prog, width, height)
     scene, eff = compile_scene(prog, backend, precision, threads)
@@ -216,27 +217,8 @@ def render(prog, backend: str = "c", width: int | None = None, height: int | Non
     return img
 
 
-def render_cli(args) -> int:
-    from .program import load
-    from .cli import _defines
-    prog = load(args.file, **_defines(args.define))
-    timings = Timings()
-    img = render(prog, backend=args.backend, width=args.width, height=args.height,
-                 threads=args.threads or None, timings=timings, quality=getattr(args, "quality", None))
-    t = time.perf_counter()
-    img.write(args.output)
-    if args.preview:
-        img.write_png(args.preview)
-    timings.add("write", time.perf_counter() - t)
-    if img.nan_report:
-        print(f"vdslc: warning: {img.nan_report}", file=sys.stderr)
-    if args.stats:
-        print(timings.report(), file=sys.stderr)
-    return 0
-
-
 # ------------------------------------------------------------------------------------------
-# parts of a frame (for tiles: vdsl/distributed.py)
+# parts of a frame (for tiles: vdsl/rendering/sequence.py)
 # ------------------------------------------------------------------------------------------
 def render_region(prog, y0: int, y1: int, x0: int = 0, x1: int | None = None,
                   backend: str = "c", width: int | None = None, height: int | None = None,
@@ -251,7 +233,7 @@ def render_region(prog, y0: int, y1: int, x0: int = 0, x1: int | None = None,
     marcher renders whole rows (vdsl_render_rows_ex), so a rectangle renders its rows and
     keeps its columns; the OpenCL scene renders the whole frame and crops."""
     if quality is not None:
-        from .quality import apply_quality
+        from vdsl.scene.quality import apply_quality
         prog = apply_quality(prog, quality)
     precision = precision or prog.checked.render.precision or "float32"
     camera, vols, lights, settings = scene_objects(prog, width, height)
@@ -272,7 +254,7 @@ def render_region(prog, y0: int, y1: int, x0: int = 0, x1: int | None = None,
         rgba, stats = _c_rows(scene, camera, vols, lights, settings, data, y0, y1, threads,
                               dsm_needed=lambda p: dsm_blocks_needed(prog, vols, p))
         rgba = rgba[:, x0:x1]
-    from .image import Image
+    from vdsl.formats.image import Image
     out = Image(np.ascontiguousarray(rgba),
                 {"vdsl.source": prog.filename, "vdsl.backend": backend,
                  "vdsl.precision": precision, "vdsl.region": f"{y0}:{y1},{x0}:{x1}"})

@@ -6,7 +6,7 @@ encodes the scene's feature size, which a preset cannot know); the transmittance
 and the termination threshold are absolute.
 
     import vdsl
-    from vdsl.quality import apply_quality
+    from vdsl.scene.quality import apply_quality
     prog = vdsl.load("scene.vol")
     fast = apply_quality(prog, "draft")          # a new Program; prog is unchanged
     img = vdsl.render(fast, backend="c")
@@ -22,7 +22,7 @@ import dataclasses
 import hashlib
 from dataclasses import dataclass
 
-from .lang import values as V
+from vdsl.model import values as V
 
 
 @dataclass(frozen=True)
@@ -98,11 +98,10 @@ def apply_quality(prog, quality: str | Preset | None):
     if quality is None:
         return prog
     p = preset(quality)
-    from .program import Program
     checked = copy.copy(prog.checked)
     checked.render = render_settings(prog.checked.render, p)
     checked.lights = [light_settings(l, p) for l in prog.checked.lights]
-    new = Program.__new__(Program)
+    new = object.__new__(type(prog))
     new.__dict__.update(prog.__dict__)       # lowerer, IR caches, params, filename, source
     new.checked = checked
     new.key = hashlib.sha256(f"{prog.key}|quality|{p!r}".encode()).hexdigest()[:16]

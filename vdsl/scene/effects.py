@@ -8,7 +8,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from .errors import NOWHERE, Span
+from vdsl.core.errors import NOWHERE, Span
+from vdsl.ir.node import topo_order
+from vdsl.scene.volumes import lower_volumes
 
 PHASES = {"isotropic": 0, "hg": 1, "ff": 2}
 TRANSMITTANCES = {"constant": 0, "linear": 1, "sampled": 2}
@@ -102,12 +104,10 @@ def derive(program, lowered_volumes) -> Effects:
 
 
 def _nodes(fv):
-    from .ir.node import topo_order
     return topo_order(list(fv.comps))
 
 
 def explain(program) -> str:
-    from .scene_codegen import lower_volumes
     eff = derive(program, lower_volumes(program))
     lines = ["effect              value       why"]
     for e in eff.items:

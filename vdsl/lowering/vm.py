@@ -8,10 +8,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..errors import Span, VolSyntaxError
-from . import build as B
-from .fieldvalue import FieldValue
-from .node import X, Y, Z
+from vdsl.core.errors import Span, VolSyntaxError
+from vdsl.ir import build as B
+from vdsl.ir.fieldvalue import FieldValue
+from vdsl.ir.node import X, Y, Z
 
 _NULLARY = {"var-x": X, "var-y": Y, "var-z": Z}
 _UNARY = {"neg": B.neg, "square": B.square, "sqrt": B.sqrt, "abs": B.abs_, "floor": B.floor,
@@ -68,11 +68,10 @@ def parse_vm(text: str, filename: str = "<vm>"):
     return last
 
 
-def import_vm(path, name: str | None = None):
-    """A Program with one scalar field, named after the file's stem, positive inside."""
-    from ..program import Program
+def read_vm(path, name: str | None = None) -> tuple[str, FieldValue, str]:
+    """(field name, scalar field positive inside, file text) of a `.vm` file; the name is the
+    file's stem unless given (api/program.import_vm makes it a Program)."""
     p = Path(path)
     text = p.read_text()
     result = parse_vm(text, str(p))
-    field = FieldValue("scalar", (B.neg(result),))
-    return Program.from_fields({name or p.stem: field}, filename=str(p), source=text)
+    return name or p.stem, FieldValue("scalar", (B.neg(result),)), text

@@ -19,11 +19,12 @@ from dataclasses import replace
 
 import numpy as np
 
-from .ir import build as B
-from .ir.fieldvalue import FieldValue
-from .ir.node import VARS, Node
-from .ir.rewrite import Rewriter, rewrite
-from .ir.simplify import RULES
+from vdsl.ir import build as B
+from vdsl.ir.fieldvalue import FieldValue
+from vdsl.ir.node import VARS, Node
+from vdsl.ir.rewrite import Rewriter, rewrite
+from vdsl.ir.simplify import RULES
+from vdsl.scene.volumes import lower_volumes, volume_boxes
 
 # the frame moves only when the volumes' centre is farther from 0 than FAR times their extent
 FAR = 16.0
@@ -214,25 +215,9 @@ def objects_to_frame(camera, vols, lights, settings, origin):
     """Camera, volumes and lights relative to the frame origin, and settings that say so."""
     if not any(origin):
         return camera, vols, lights, settings
-    from .runtime.march import shift_objects
+    from vdsl.runtime.march import shift_objects
     camera, vols, lights = shift_objects(camera, vols, lights, origin, sign=-1.0)
     return camera, vols, lights, replace(settings, origin=tuple(origin))
-
-
-def volume_boxes(program) -> list:
-    """Per volume its world AABB: the script's `bounds`, else inferred from the density
-    (vdsl/bounds.py); None where no finite bound can be proved. Cached on the program."""
-    hit = getattr(program, "_vdsl_volume_boxes", None)
-    if hit is not None:
-        return hit
-    from .bounds import infer_bounds
-    from .scene_codegen import lower_volumes
-    boxes = []
-    for v, (d, _, _) in zip(program.checked.volumes, lower_volumes(program)):
-        boxes.append((tuple(v.bounds.lo), tuple(v.bounds.hi)) if v.bounds is not None
-                     else infer_bounds(d.s))
-    program._vdsl_volume_boxes = boxes
-    return boxes
 
 
 def scene_origin(program) -> tuple[float, float, float]:
@@ -241,3 +226,9 @@ def scene_origin(program) -> tuple[float, float, float]:
     if any(b is None for b in boxes):
         return (0.0, 0.0, 0.0)
     return frame_origin(boxes)
+
+
+def frame_volumes(program):
+    """lower_volumes in the scene frame (vdsl/scene/frame.py): what the marcher evaluates."""
+    origin = scene_origin(program)
+    return [tuple(to_frame(list(v), origin)) for v in lower_volumes(program)], origin

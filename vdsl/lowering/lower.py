@@ -8,10 +8,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..lang import ast
-from . import build as B
-from .fieldvalue import (NCOMP, POSITION, FieldValue, mat_mat, mat_vec, scalar, vec_mat)
-from .library import BUILDERS
+from vdsl.lang import ast
+from vdsl.ir import build as B
+from vdsl.ir.fieldvalue import (NCOMP, POSITION, FieldValue, mat_mat, mat_vec, scalar, vec_mat)
+from vdsl.lowering.library import BUILDERS
 
 
 class Lowerer:
@@ -19,7 +19,7 @@ class Lowerer:
         self.c = checked
         self.memo: dict[int, FieldValue] = {}
         self.decls: dict[str, FieldValue] = {}
-        self.stamper = stamper  # builds gridded fields (vdsl/grids.py); None: stamp is an error
+        self.stamper = stamper  # builds gridded fields (vdsl/scene/stamping.py); None: stamp is an error
 
     # -- entry points ---------------------------------------------------------------------
     def field(self, name: str) -> FieldValue:

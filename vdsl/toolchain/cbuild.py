@@ -15,7 +15,7 @@ import subprocess
 import tempfile
 from pathlib import Path
 
-from ..errors import InternalError
+from vdsl.core.errors import InternalError
 
 CFLAGS = ["-std=c99", "-fPIC", "-shared", "-fno-math-errno", "-march=native", "-fopenmp-simd", "-DVDSL_USE_OMP_SIMD"]
 if platform.machine() in ("x86_64", "AMD64"):

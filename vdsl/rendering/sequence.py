@@ -183,7 +183,7 @@ class Job:
     precision: str | None = None
     threads: int = 1
     run_id: str = ""
-    quality: str | None = None      # a preset of vdsl/quality.py, applied after loading
+    quality: str | None = None      # a preset of vdsl/scene/quality.py, applied after loading
 
     @property
     def source_hash(self) -> str:
@@ -197,8 +197,8 @@ def _params_key(params: dict) -> tuple:
 def cached_program(job: Job, params: dict):
     """This process's Program for (source hash, params, backend), loaded and its scene
     compiled once; least recently used entries beyond _CACHE_MAX are dropped."""
-    from .program import loads
-    from .renderer import _scenes, compile_scene
+    from vdsl.api.program import loads
+    from vdsl.rendering.frame import _scenes, compile_scene
     key = (job.source_hash, _params_key(params), job.backend, job.quality)
     prog = _PROGRAMS.get(key)
     if prog is not None:
@@ -208,7 +208,7 @@ def cached_program(job: Job, params: dict):
     _STATS["misses"] += 1
     prog = loads(job.source, name=job.name, **params)
     if job.quality is not None:
-        from .quality import apply_quality
+        from vdsl.scene.quality import apply_quality
         prog = apply_quality(prog, job.quality)
     precision = job.precision or prog.checked.render.precision or "float32"
     compile_scene(prog, job.backend, precision, job.threads)
@@ -223,7 +223,7 @@ def cached_program(job: Job, params: dict):
 def _remember(job: Job, params: dict, prog) -> None:
     key = (job.source_hash, _params_key(params), job.backend, job.quality)
     if job.quality is not None:
-        from .quality import apply_quality
+        from vdsl.scene.quality import apply_quality
         prog = apply_quality(prog, job.quality)
     if key not in _PROGRAMS:
         _PROGRAMS[key] = prog
@@ -231,7 +231,7 @@ def _remember(job: Job, params: dict, prog) -> None:
 
 def clear_cache() -> None:
     """Forget this process's programs (and their compiled scenes)."""
-    from .renderer import _scenes
+    from vdsl.rendering.frame import _scenes
     for prog in _PROGRAMS.values():
         for k in [k for k in _scenes if k[0] == prog.key]:
             del _scenes[k]
@@ -262,7 +262,7 @@ def _metadata(job: Job, prog, frame: int, extra: dict | None = None) -> dict:
 
 def render_tile(job: Job, params: dict, frame: int, rect) -> np.ndarray:
     """Task: the rectangle (y0, y1, x0, x1) of the frame, as float32 (h, w, 4)."""
-    from .renderer import render_region
+    from vdsl.rendering.frame import render_region
     prog = cached_program(job, _frame_params(params, frame))
     y0, y1, x0, x1 = rect
     img = render_region(prog, y0, y1, x0, x1, backend=job.backend, width=job.width,
@@ -300,7 +300,7 @@ def write_frame(img, path, run_id: str, frame: int, hook: Callable | None = None
     path = Path(path)
     if _written_by_run(path, run_id, frame):
         return {"written": False, "reused": True}
-    from .fileio import atomic_writer
+    from vdsl.core.fileio import atomic_writer
     atomic_writer(path, img.write, tmp=_tmp_name(path, run_id),   # a run-named temporary
                   before_replace=(lambda t: hook("tmp-written", frame, str(t))) if hook else None)
     if hook is not None:
@@ -317,8 +317,8 @@ def _record(frame: int, path, t0: float, w: dict, tiles: int = 0) -> dict:
 def render_frame_task(job: Job, params: dict, frame: int, path: str,
                       hook: Callable | None = None) -> dict:
     """Task: render one whole frame and write it (exactly once, see write_frame)."""
-    from .image import Image
-    from .renderer import render
+    from vdsl.formats.image import Image
+    from vdsl.rendering.frame import render
     t0 = time.perf_counter()
     if hook is not None:
         hook("start", frame, path)
@@ -334,7 +334,7 @@ def render_frame_task(job: Job, params: dict, frame: int, path: str,
 
 def assemble_frame_task(job: Job, params: dict, frame: int, path: str, rects, hook, *tiles) -> dict:
     """Task: put the tiles of one frame together and write it."""
-    from .image import Image
+    from vdsl.formats.image import Image
     t0 = time.perf_counter()
     if hook is not None:
         hook("start", frame, path)
@@ -420,14 +420,14 @@ def _read_source(path_or_text) -> tuple[str, str]:
     script itself."""
     if isinstance(path_or_text, Path) or (isinstance(path_or_text, str) and "\n" not in path_or_text
                                           and os.path.isfile(path_or_text)):
-        from .errors import VolError
+        from vdsl.core.errors import VolError
         p = Path(path_or_text)
         try:
             return p.read_text(), str(path_or_text)
         except OSError as exc:
             raise VolError(f"cannot read {p}: {exc.strerror or exc}", None, str(p)) from None
     if isinstance(path_or_text, str) and (path_or_text.endswith(".vol") and "\n" not in path_or_text):
-        from .errors import VolError
+        from vdsl.core.errors import VolError
         raise VolError(f"cannot read {path_or_text}: No such file or directory", None, path_or_text)
     return str(path_or_text), "<string>"
 
@@ -508,7 +508,7 @@ def _on_cluster(client, job, per_frame, frames, outputs, rects, progress, hook, 
             failed.append((fut.key, exc))
         progress.update()
     if failed:
-        from .errors import VolError
+        from vdsl.core.errors import VolError
         for _, exc in failed:
             if isinstance(exc, VolError):
                 raise exc
@@ -556,8 +556,8 @@ def render_sequence(path_or_text, frames, output_pattern, *, params: dict | Call
     for f, p in per_frame.items():
         p.pop("frame", None)
     # check the script on the client first (exit 1 with the usual message, before any cluster)
-    from .program import loads
-    from .renderer import scene_objects
+    from vdsl.api.program import loads
+    from vdsl.rendering.frame import scene_objects
     probe = loads(text, name=name, **_frame_params(per_frame[frames[0]], frames[0]))
     _, _, _, settings = scene_objects(probe, width, height)
     rects = None
@@ -620,57 +620,3 @@ def _takes_n_workers() -> bool:
         return "n_workers" in inspect.signature(Client.scheduler_info).parameters
     except (TypeError, ValueError):
         return False
-
-
-# ------------------------------------------------------------------------------------------
-# vdslc render --frames/--tiles/--scheduler/--workers
-# ------------------------------------------------------------------------------------------
-def render_cli(args) -> int:
-    from .cli import _defines
-    defines = _defines(args.define)
-    if args.frames is not None and "frame" in defines:
-        print("vdslc: usage error: give the frame with --frames or with -D frame=N, not both",
-              file=sys.stderr)
-        return 2
-    try:
-        frames = parse_frames(args.frames) if args.frames is not None else \
-            [int(defines.pop("frame", 0))]
-        if args.preview and len(frames) > 1:
-            raise FrameSpecError("--preview is for a single frame")
-        if args.workers is not None and args.workers < 1:
-            raise FrameSpecError("--workers must be >= 1")
-        if args.retries < 0:
-            raise FrameSpecError("--retries must be >= 0")
-        if args.workers is not None and args.scheduler:
-            raise FrameSpecError("--workers starts a local cluster; with --scheduler the "
-                                 "cluster's workers are used")
-        parse_tiles(args.tiles)
-        output_paths(args.output, frames)
-    except FrameSpecError as exc:
-        print(f"vdslc: usage error: {exc}", file=sys.stderr)
-        return 2
-    try:
-        res = render_sequence(Path(args.file), frames, args.output, params=defines,
-                              backend=args.backend, width=args.width, height=args.height,
-                              tiles=args.tiles, workers=args.workers, scheduler=args.scheduler,
-                              retries=args.retries, threads=args.threads or None,
-                              progress=False if args.no_progress else None,
-                              quality=getattr(args, "quality", None))
-    except SchedulerUnreachable as exc:
-        print(f"vdslc: usage error: {exc}", file=sys.stderr)
-        return 2
-    except SequenceError as exc:
-        print(f"vdslc: error: {exc}", file=sys.stderr)
-        return 3
-    if args.preview:
-        from .image import read_exr
-        read_exr(res.outputs[frames[0]]).write_png(args.preview)
-    if res.orphans_removed:
-        print(f"vdslc: note: removed {len(res.orphans_removed)} temporary file(s) left by "
-              f"killed attempts", file=sys.stderr)
-    if args.stats:
-        secs = sorted(r["seconds"] for r in res.records)
-        print(f"{len(res.records)} frames ({res.tiles or 'no'} tiles each) on {res.workers} "
-              f"worker(s), {res.mode}: {res.wall_seconds:.2f} s wall, median task "
-              f"{secs[len(secs) // 2] * 1e3:.1f} ms; {len(res.reused)} reused", file=sys.stderr)
-    return 0

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import os
 
-from ..errors import InternalError
+from vdsl.core.errors import InternalError
 
 _cache: dict = {}
 

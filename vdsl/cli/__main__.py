@@ -1,0 +1,5 @@
+import sys
+
+from vdsl.cli.main import main
+
+sys.exit(main())

@@ -1,0 +1,85 @@
+"""`vdslc render`: one frame (rendering/frame.py), or frames and tiles on Dask
+(rendering/sequence.py, docs/distributed.md)."""
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+from vdsl.api.program import load
+from vdsl.formats.image import read_exr
+from vdsl.lang.check import parse_define
+from vdsl.rendering.frame import Timings, render
+from vdsl.rendering.sequence import (FrameSpecError, SchedulerUnreachable, SequenceError,
+                                     output_paths, parse_frames, parse_tiles, render_sequence)
+
+
+def defines(items) -> dict[str, float]:
+    """The -D NAME=VALUE options as script parameters."""
+    return dict(parse_define(text) for text in items or ())
+
+
+def render_frame(args) -> int:
+    prog = load(args.file, **defines(args.define))
+    timings = Timings()
+    img = render(prog, backend=args.backend, width=args.width, height=args.height,
+                 threads=args.threads or None, timings=timings, quality=getattr(args, "quality", None))
+    t = time.perf_counter()
+    img.write(args.output)
+    if args.preview:
+        img.write_png(args.preview)
+    timings.add("write", time.perf_counter() - t)
+    if img.nan_report:
+        print(f"vdslc: warning: {img.nan_report}", file=sys.stderr)
+    if args.stats:
+        print(timings.report(), file=sys.stderr)
+    return 0
+
+
+def render_frames(args) -> int:
+    params = defines(args.define)
+    if args.frames is not None and "frame" in params:
+        print("vdslc: usage error: give the frame with --frames or with -D frame=N, not both",
+              file=sys.stderr)
+        return 2
+    try:
+        frames = parse_frames(args.frames) if args.frames is not None else \
+            [int(params.pop("frame", 0))]
+        if args.preview and len(frames) > 1:
+            raise FrameSpecError("--preview is for a single frame")
+        if args.workers is not None and args.workers < 1:
+            raise FrameSpecError("--workers must be >= 1")
+        if args.retries < 0:
+            raise FrameSpecError("--retries must be >= 0")
+        if args.workers is not None and args.scheduler:
+            raise FrameSpecError("--workers starts a local cluster; with --scheduler the "
+                                 "cluster's workers are used")
+        parse_tiles(args.tiles)
+        output_paths(args.output, frames)
+    except FrameSpecError as exc:
+        print(f"vdslc: usage error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        res = render_sequence(Path(args.file), frames, args.output, params=params,
+                              backend=args.backend, width=args.width, height=args.height,
+                              tiles=args.tiles, workers=args.workers, scheduler=args.scheduler,
+                              retries=args.retries, threads=args.threads or None,
+                              progress=False if args.no_progress else None,
+                              quality=getattr(args, "quality", None))
+    except SchedulerUnreachable as exc:
+        print(f"vdslc: usage error: {exc}", file=sys.stderr)
+        return 2
+    except SequenceError as exc:
+        print(f"vdslc: error: {exc}", file=sys.stderr)
+        return 3
+    if args.preview:
+        read_exr(res.outputs[frames[0]]).write_png(args.preview)
+    if res.orphans_removed:
+        print(f"vdslc: note: removed {len(res.orphans_removed)} temporary file(s) left by "
+              f"killed attempts", file=sys.stderr)
+    if args.stats:
+        secs = sorted(r["seconds"] for r in res.records)
+        print(f"{len(res.records)} frames ({res.tiles or 'no'} tiles each) on {res.workers} "
+              f"worker(s), {res.mode}: {res.wall_seconds:.2f} s wall, median task "
+              f"{secs[len(secs) // 2] * 1e3:.1f} ms; {len(res.reused)} reused", file=sys.stderr)
+    return 0
