@@ -21,8 +21,11 @@ render: $(STAMP)
 	$(VENV)/bin/vdslc render $(EXAMPLE) -o out/$(NAME).exr --preview out/$(NAME).png
 	@echo "wrote out/$(NAME).exr and out/$(NAME).png"
 
+# One pytest worker per CPU (pytest-xdist); modules that share an expensive module or session
+# fixture carry pytest.mark.xdist_group, so `loadgroup` keeps each on one worker.
+TEST_JOBS ?= auto
 test: $(STAMP)
-	$(VPY) -m pytest tests
+	$(VPY) -m pytest tests -n $(TEST_JOBS) --dist loadgroup
 
 # The figures of the seed as examples/fig_*.vol -> docs/images/gallery/*.png + docs/gallery.md.
 # matplotlib (the `plots` extra, installed with the venv) draws the phase plots.

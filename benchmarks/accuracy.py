@@ -40,7 +40,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 import vdsl  # noqa: E402
-from vdsl import renderer as R  # noqa: E402
+from vdsl.rendering import frame as R  # noqa: E402
 
 COLUMNS = ["study", "scene", "knob", "value", "transmittance", "jitter", "precision", "backend",
            "step", "threshold", "width", "height", "reference", "rmse", "max_err", "rel_l2",
@@ -49,6 +49,7 @@ ORDER_COLUMNS = ["scene", "transmittance", "jitter", "measured", "predicted", "t
                  "ok", "steps", "why"]
 EMIT = (1.0, 0.6, 0.3)
 RULES = ("constant", "linear", "sampled(4)")
+QUICK_BUDGET_S = 60         # what --quick should take (warm build cache, 2 cores); reported
 THRESHOLD_SLACK = 1e-7      # float32 rounding between a render and its threshold-1e-9 twin
 
 
@@ -561,7 +562,8 @@ class Study:
         self.row("dsm", "cloud", "shadow", "march", march, s, "converged", ref, conv, times)
         case = self.case(self.text("cloud", shadow="dsm(voxel = 0.05)"))
         for vx in voxels:
-            lights = [dataclasses.replace(l, dsm_voxel=vx) for l in case.lights]
+            lights = [dataclasses.replace(l, shadow=dataclasses.replace(l.shadow, voxel=vx))
+                      for l in case.lights]
             saved, case.lights = case.lights, lights
             img, times, s = self.timed(case)
             case.lights = saved
@@ -1382,6 +1384,10 @@ def main(quick: bool = False, out_dir: str | os.PathLike = "out/bench", docs: bo
         (ROOT / "docs" / "accuracy.md").write_text(render_doc(study))
     print(f"accuracy: {len(study.rows)} rows, {len(study.orders)} orders, "
           f"{study.notes['total_seconds']:.0f} s -> {out}")
+    if quick and study.notes["total_seconds"] > QUICK_BUDGET_S:
+        # the budget is a measurement reported here, not a test: timings depend on the machine
+        print(f"accuracy: the quick study took {study.notes['total_seconds']:.0f} s, over its "
+              f"{QUICK_BUDGET_S} s budget (warm build cache, 2 cores)", file=sys.stderr)
     for o in study.orders:
         print(f"  order {o['scene']:<16} {o['transmittance']:<28} jitter={o['jitter']} "
               f"measured {o['measured']!s:<7} theory {o['predicted']!s:<6} ok={o['ok']}")

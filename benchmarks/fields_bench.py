@@ -6,7 +6,7 @@
 <out_dir>/fields_bench.csv and <out_dir>/fields_bench.md, prints the markdown and returns
 (rows, markdown). With docs=PATH it also replaces the "## Fields" section of that file.
 
-1. Prospero (/work/shared/data/prospero/prospero.vm) at 1024 x 1024, z = 0: per backend (llvm,
+1. Prospero (../shared/data/prospero/prospero.vm, or $VDSL_SHARED_DATA) at 1024 x 1024, z = 0: per backend (llvm,
    c, opencl on PoCL's CPU device) compile time, then the median of >= 5 evaluations of the
    (N*N, 3) float32 points (one call of the backend's batch entry), inside count, and whether the
    mask equals the tile renderer's. NumPy (the reference evaluator, float64) is timed on a subset
@@ -38,7 +38,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from benchmarks._machine import write_section  # noqa: E402
-from benchmarks.prospero_bench import PROSPERO, tile_timings  # noqa: E402
+from benchmarks.prospero_bench import load as load_prospero, tile_timings  # noqa: E402
 
 BACKENDS = ("llvm", "c", "opencl")
 # the OpenCL backend held to its scalar kernel (one work-item per point, VDSL_OPENCL_SIMD=0):
@@ -146,14 +146,16 @@ def _field(prog, name: str, be: str):
 
 def bench_prospero(quick: bool, rows: list, notes: list) -> dict:
     from vdsl.backends import tiles
-    import vdsl
     n = 256 if quick else 1024
-    prog = vdsl.import_vm(PROSPERO)
+    t0 = time.perf_counter()
+    prog = load_prospero()
+    import_s = time.perf_counter() - t0
     root = prog.ir("prospero").value[0]
     from vdsl.codegen.ssa import linearise
     ops = len(linearise([root]).instrs)
     pts = tiles.pixel_points(n)
-    res = {"n": n, "ops": ops, "backends": {}}
+    res = {"n": n, "ops": ops, "backends": {}, "import_s": import_s}
+    rows.append(["prospero", "import_vm", "import_s", import_s, "s", "parse, fold, simplify (a measurement, not a test)"])
     # the tile renderer first: its mask is compared with every backend's
     tt = tile_timings(prog, n, repeats=5 if quick else 20, threads=(1, 2))
     res["tiles"] = tt
@@ -241,8 +243,8 @@ def to_markdown(mach: dict, pro: dict, pyro: dict, notes: list) -> str:
          f"Machine: {mach['model']}, {cores} CPUs at {ghz:.2f} GHz (lscpu), {mach['mem_gib']:.0f} GiB "
          f"RAM; float32 SIMD lanes {lanes} (flags: {flags}); {mach['cc']}.", "", NOTE, "",
          f"### Prospero, {n}×{n}", "",
-         f"The image of /work/shared/data/prospero/prospero.vm over x, y in [-1, 1], z = 0; "
-         f"{ops} SSA instructions after vdsl's simplifier. Frame = one batch call over the "
+         f"The image of ../shared/data/prospero/prospero.vm over x, y in [-1, 1], z = 0; "
+         f"{ops} SSA instructions after vdsl's simplifier (import_vm: {pro.get('import_s', float('nan')):.1f} s). Frame = one batch call over the "
          f"{n * n:,} float32 points; medians of 5. Compile = build (cold build cache) and a "
          f"1024-point call; first frame = the first full call after it (OpenCL: PoCL generates "
          f"the work-group code for each launch size at its first launch).", "",

@@ -7,8 +7,8 @@ plots of the seed's figs. 3.1-3.2, written to docs/images/gallery/ and docs/gall
 Each figure is rendered `--repeats` times with the C backend (2 threads); the first render
 compiles the scene (and stamps its grids), the reported render time is the median of all the
 repeats (so with 3 it is a warm render), the compile time is reported apart. The phase plots
-use the marcher's own C phase functions (vdsl.runtime.march.phase) and need matplotlib (the
-optional `plots` extra); without it they are skipped with a note.
+use the marcher's own C phase functions (the test hook tests/runtime/_march_helpers.phase) and
+need matplotlib (the optional `plots` extra); without it they are skipped with a note.
 """
 from __future__ import annotations
 
@@ -29,7 +29,6 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 import vdsl  # noqa: E402
-from vdsl.runtime import march as M  # noqa: E402
 
 EXAMPLES = ROOT / "examples"
 IMAGES = ROOT / "docs" / "images" / "gallery"
@@ -116,6 +115,7 @@ def phase_plots() -> list[tuple[str, str, str]] | str:
         import matplotlib.pyplot as plt
     except ImportError:
         return "matplotlib is not installed (pip install '.[plots]'): figs. 3.1-3.2 were not plotted."
+    from tests.runtime._march_helpers import phase   # the marcher's C phase functions (a test hook)
     theta = np.linspace(0.0, 180.0, 1441)
     theta[0] = 0.05                       # FF is infinite (integrably) at theta = 0
     cos_t = np.cos(np.radians(theta))
@@ -134,9 +134,9 @@ def phase_plots() -> list[tuple[str, str, str]] | str:
         plt.close(fig)
         return path
 
-    hg = plot([(f"g = {g:g}", M.phase("hg", cos_t, g)) for g in (0.99, 0.5, -0.5, -0.99)],
+    hg = plot([(f"g = {g:g}", phase("hg", cos_t, g)) for g in (0.99, 0.5, -0.5, -0.99)],
               "P(cos θ)  (1/sr)", "Henyey-Greenstein (eq. 3.8)", "fig_3_1_hg_phase.png")
-    ff = plot([(f"μ = {mu:g}, n = 1.05", M.phase("ff", cos_t, mu, 1.05)) for mu in (3.5, 4.0, 4.5)],
+    ff = plot([(f"μ = {mu:g}, n = 1.05", phase("ff", cos_t, mu, 1.05)) for mu in (3.5, 4.0, 4.5)],
               "P(θ)  (1/sr)", "Fournier-Forand (eqs. 3.9-3.12)", "fig_3_2_ff_phase.png")
     return [("fig. 3.1", "The Henyey Greenstein phase function for g = 0.99, 0.5, -0.5, -0.99.", hg),
             ("fig. 3.2", "The Fournier-Forand phase function for mu = 3.5, 4, 4.5 (the seed's "
@@ -182,7 +182,7 @@ def write_page(results: list[dict], plots, repeats: int, total: float):
     else:
         for seed, caption, p in plots:
             lines += [f"![{seed}]({rel(p)})", "", f"**{seed}**: {caption} Plotted from the marcher's "
-                      "C implementation (`vdsl.runtime.march.phase`), log scale.", ""]
+                      "C implementation (`tests/runtime/_march_helpers.phase`), log scale.", ""]
     PAGE.write_text("\n".join(lines))
 
 

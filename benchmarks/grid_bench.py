@@ -342,6 +342,55 @@ def run(quick: bool, scenes_wanted=("sphere", "shell"), rounds=None, reps=None):
     return results
 
 
+def stamp_cost(reps: int = 3) -> list[dict]:
+    """Stamping a small sphere into a huge grid costs the sphere's blocks, not the grid's: the
+    wall time of (a) the runtime stamping a radius-40 fog sphere into a 4096^3 grid with interval
+    culling over the whole box, (b) a script stamping a radius-0.05 sphere at voxel 0.002 into
+    bounds of 8^3 (4000^3 voxels), compile included. The tests assert the block and evaluation
+    counts (tests/runtime/test_grid.py, tests/ir/test_gridded.py); the times are measured here."""
+    import vdsl
+    lib = load_library({"grid.c": (runtime_dir() / "grid.c").read_text(), "bench.c": BENCH_C},
+                       name="grid_bench", include_dirs=[runtime_dir()])
+    field = C.cast(lib.field, C.c_void_p).value
+    interval = C.cast(lib.interval, C.c_void_p).value
+    for nm, v in zip(("CX", "CY", "CZ", "R"), (1000.3, 2000.7, 3000.1, 40.0)):
+        C.c_float.in_dll(lib, nm).value = v
+    C.c_int.in_dll(lib, "MODE").value = 0
+    rows = []
+    for kind in ("sparse1", "sparse2"):
+        ts, blocks = [], 0
+        for _ in range(reps):
+            g = Grid((4096, 4096, 4096), kind, block=8)
+            t0 = time.perf_counter()
+            g.stamp(field, ((0, 0, 0), (4096, 4096, 4096)), blend="replace", interval=interval)
+            ts.append(time.perf_counter() - t0)
+            blocks = g.blocks_allocated
+            g.close()
+        rows.append(dict(what=f"runtime: r = 40 sphere into 4096³ {kind} B=8", seconds=float(np.median(ts)),
+                         blocks=blocks))
+    src = ("sdf b = sphere(radius = 0.05, center = (0.5, 0.1, -0.3))\n"
+           "scalar g = stamp(ramp(b, 0, 0.01), grid = sparse(voxel = 0.002, block = 8),"
+           " bounds = aabb((-4, -4, -4), (4, 4, 4)))")
+    t0 = time.perf_counter()
+    vdsl.loads(src).field("g", backend="c")(np.array([[0.5, 0.1, -0.3]]))
+    rows.append(dict(what="script: r = 0.05 sphere into 4000³ voxels (compile + stamp + 1 call)",
+                     seconds=time.perf_counter() - t0, blocks=None))
+    for r in rows:
+        print(r, flush=True)
+    return rows
+
+
+def stamp_markdown(rows) -> str:
+    lines = ["### Stamping a small sphere into a huge grid", "",
+             "Interval bounds decide which blocks are evaluated, so the cost is the sphere's blocks "
+             "(the tests count blocks and evaluations; the times are measured here; median of 3, "
+             "the script row once, its compile included).", "",
+             "| stamp | seconds | blocks |", "|---|---:|---:|"]
+    lines += [f"| {r['what']} | {r['seconds']:.3f} | {'–' if r['blocks'] is None else r['blocks']} |"
+              for r in rows]
+    return "\n".join(lines + [""])
+
+
 NOTE = ("Caveat: this is a shared 2-vCPU VM; absolute figures moved by up to 2x between whole "
         "runs, so compare rows of one table (measured interleaved), not across runs.")
 
@@ -409,7 +458,7 @@ def main():
     ap.add_argument("--reps", type=int, default=None)
     a = ap.parse_args()
     res = run(a.quick, tuple(a.scenes.split(",")), a.rounds, a.reps)
-    md = to_markdown(res, machine())
+    md = to_markdown(res, machine()) + "\n" + stamp_markdown(stamp_cost())
     print(md)
     if not a.no_write:
         write_section(Path(a.out), md)

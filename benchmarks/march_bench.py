@@ -36,6 +36,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from vdsl.formats.image import read_exr  # noqa: E402
+from vdsl.model.values import Phase, Shadow
 from vdsl.runtime import march as M  # noqa: E402
 
 N = 128
@@ -173,7 +174,7 @@ def main():
 
     lo, hi = bbox(dens)
     ld = LIGHT_DIR / np.linalg.norm(LIGHT_DIR)
-    light = M.Light(tuple((ld * 1e5).tolist()), (4 * math.pi,) * 3, shadow="march")
+    light = M.Light(tuple((ld * 1e5).tolist()), (4 * math.pi,) * 3, shadow=Shadow("march"))
     cam = M.Camera(eye=EYE, look_at=LOOK, up=(0, 1, 0), fov=math.radians(FOV), near=0.001)
     st = M.RenderSettings(width=w, height=h, step=args.step_vox * H, shadow_step=3 * args.step_vox * H,
                           kappa=(ABSORB + SCATTER) / H, threshold=math.sqrt(CUTOFF / 3))
@@ -182,11 +183,11 @@ def main():
     imgs = {}
     for backend in ("c", "opencl"):
         sc = M.compile_scene(PRELUDE, backend=backend)
-        sc.render(cam, [M.Volume(lo, hi)], [light], st, scene_data=dens)   # warm-up
+        sc.render(cam, [M.AABB(lo, hi)], [light], st, scene_data=dens)   # warm-up
         ts = []
         for _ in range(args.repeats):
             t0 = time.perf_counter()
-            img = sc.render(cam, [M.Volume(lo, hi)], [light], st, scene_data=dens)
+            img = sc.render(cam, [M.AABB(lo, hi)], [light], st, scene_data=dens)
             ts.append(time.perf_counter() - t0)
         imgs[backend] = img.rgba
         img.write(out / f"vdsl_{backend}.exr")
@@ -195,11 +196,11 @@ def main():
     # not part of the matched comparison: the same render with a deep shadow map (voxel 2h)
     sc = M.compile_scene(PRELUDE.replace("VDSL_LIGHT_SHADOW(i) VDSL_SHADOW_MARCH",
                                          "VDSL_LIGHT_SHADOW(i) VDSL_SHADOW_DSM"), backend="c")
-    dlight = M.Light(light.position, light.color, shadow="dsm", dsm_voxel=2 * H)
+    dlight = M.Light(light.position, light.color, shadow=Shadow("dsm", 2 * H))
     ts, dsm_build = [], []
     for _ in range(args.repeats):
         t0 = time.perf_counter()
-        img = sc.render(cam, [M.Volume(lo, hi)], [dlight], st, scene_data=dens)
+        img = sc.render(cam, [M.AABB(lo, hi)], [dlight], st, scene_data=dens)
         ts.append(time.perf_counter() - t0)
         dsm_build.append(img.stats.dsm_seconds)
     results["vdsl_c_dsm_s"] = ts

@@ -20,11 +20,16 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-PROSPERO = Path("/work/shared/data/prospero/prospero.vm")
+from vdsl.core.resources import shared_data  # noqa: E402
+
+PROSPERO = shared_data("prospero", "prospero.vm")   # ../shared/data, or $VDSL_SHARED_DATA
 
 
 def load(path: Path = PROSPERO):
     import vdsl
+    if not path.is_file():
+        raise SystemExit(f"{path} is absent: put the shared data at ../shared/data beside the "
+                         f"checkout or set $VDSL_SHARED_DATA")
     return vdsl.import_vm(path)
 
 
@@ -73,10 +78,13 @@ def main(argv=None):
     ap.add_argument("--pgm", default=None, help="write the mask as a PGM image")
     args = ap.parse_args(argv)
     sizes = tuple(int(s) for s in args.sizes.split(",")) if args.sizes else None
+    t0 = time.perf_counter()
     prog = load()
+    import_s = time.perf_counter() - t0
     res = tile_timings(prog, args.n, args.repeats, threads=sorted({1, args.threads}), sizes=sizes)
     st = res["stats"]
     print(f"Prospero {args.n}x{args.n}, tiles {res['sizes']}, tape {res['tape_len']} instructions")
+    print(f"  import_vm: {import_s:.2f} s (parse, fold, simplify); tile build {res['build_s']:.2f} s")
     for th, (med, mn) in res["wall"].items():
         print(f"  {th} thread(s): median {med * 1e3:.2f} ms, min {mn * 1e3:.2f} ms")
     print(f"  1 thread CPU time: median {res['cpu1'][0] * 1e3:.2f} ms")

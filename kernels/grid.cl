@@ -6,9 +6,9 @@
 
 __kernel void vdsl_grid_lookup_kernel(__global const vdsl_grid_header *h,
                                       __global const int *index,
-                                      __global const vdsl_real *data,
+                                      __global const vdsl_grid_real *data,
                                       __global const long *ijk,
-                                      __global vdsl_real *out)
+                                      __global vdsl_grid_real *out)
 {
     const size_t p = get_global_id(0);
     const int ch = h->channels;
@@ -21,9 +21,9 @@ __kernel void vdsl_grid_lookup_kernel(__global const vdsl_grid_header *h,
 /* The same through the per-kind lookups (what a kernel bound to one grid kind calls). */
 __kernel void vdsl_grid_lookup_kind_kernel(__global const vdsl_grid_header *h,
                                            __global const int *index,
-                                           __global const vdsl_real *data,
+                                           __global const vdsl_grid_real *data,
                                            __global const long *ijk,
-                                           __global vdsl_real *out)
+                                           __global vdsl_grid_real *out)
 {
     const size_t p = get_global_id(0);
     const int ch = h->channels;
@@ -37,14 +37,14 @@ __kernel void vdsl_grid_lookup_kind_kernel(__global const vdsl_grid_header *h,
 
 __kernel void vdsl_grid_sample_kernel(__global const vdsl_grid_header *h,
                                       __global const int *index,
-                                      __global const vdsl_real *data,
-                                      __global const vdsl_real *xyz,
+                                      __global const vdsl_grid_real *data,
+                                      __global const vdsl_grid_real *xyz,
                                       int order, int boundary,
-                                      __global vdsl_real *out)
+                                      __global vdsl_grid_real *out)
 {
     const size_t p = get_global_id(0);
     const int ch = h->channels;
-    vdsl_real v[VDSL_MAX_CHANNELS];
+    vdsl_grid_real v[VDSL_MAX_CHANNELS];
     int c;
     vdsl_grid_sample(h, index, data, xyz[3 * p], xyz[3 * p + 1], xyz[3 * p + 2], order, boundary, v);
     for (c = 0; c < ch; c++)
@@ -53,14 +53,14 @@ __kernel void vdsl_grid_sample_kernel(__global const vdsl_grid_header *h,
 
 __kernel void vdsl_grid_gradient_kernel(__global const vdsl_grid_header *h,
                                         __global const int *index,
-                                        __global const vdsl_real *data,
-                                        __global const vdsl_real *xyz,
+                                        __global const vdsl_grid_real *data,
+                                        __global const vdsl_grid_real *xyz,
                                         int fd_order, int order, int boundary,
-                                        __global vdsl_real *out)
+                                        __global vdsl_grid_real *out)
 {
     const size_t p = get_global_id(0);
     const int ch = h->channels;
-    vdsl_real v[3 * VDSL_MAX_CHANNELS];
+    vdsl_grid_real v[3 * VDSL_MAX_CHANNELS];
     int c;
     vdsl_grid_gradient(h, index, data, xyz[3 * p], xyz[3 * p + 1], xyz[3 * p + 2], fd_order,
                        order, boundary, v);
@@ -73,14 +73,14 @@ __kernel void vdsl_grid_gradient_kernel(__global const vdsl_grid_header *h,
 __kernel void vdsl_frustum_sample_kernel(__global const vdsl_frustum *f,
                                          __global const vdsl_grid_header *h,
                                          __global const int *index,
-                                         __global const vdsl_real *data,
-                                         __global const vdsl_real *xyz,
+                                         __global const vdsl_grid_real *data,
+                                         __global const vdsl_grid_real *xyz,
                                          int order, int boundary,
-                                         __global vdsl_real *out)
+                                         __global vdsl_grid_real *out)
 {
     const size_t p = get_global_id(0);
     const int ch = h->channels;
-    vdsl_real v[VDSL_MAX_CHANNELS];
+    vdsl_grid_real v[VDSL_MAX_CHANNELS];
     int c;
     vdsl_frustum_sample(f, h, index, data, xyz[3 * p], xyz[3 * p + 1], xyz[3 * p + 2], order,
                         boundary, v);
@@ -92,14 +92,14 @@ __kernel void vdsl_frustum_sample_kernel(__global const vdsl_frustum *f,
 __kernel void vdsl_frustum_gradient_kernel(__global const vdsl_frustum *f,
                                            __global const vdsl_grid_header *h,
                                            __global const int *index,
-                                           __global const vdsl_real *data,
-                                           __global const vdsl_real *xyz,
+                                           __global const vdsl_grid_real *data,
+                                           __global const vdsl_grid_real *xyz,
                                            int fd_order, int order, int boundary,
-                                           __global vdsl_real *out)
+                                           __global vdsl_grid_real *out)
 {
     const size_t p = get_global_id(0);
     const int ch = h->channels;
-    vdsl_real v[3 * VDSL_MAX_CHANNELS];
+    vdsl_grid_real v[3 * VDSL_MAX_CHANNELS];
     int c;
     vdsl_frustum_gradient(f, h, index, data, xyz[3 * p], xyz[3 * p + 1], xyz[3 * p + 2],
                           fd_order, order, boundary, v);

@@ -6,21 +6,22 @@
  *   vdsl_dsm_resample_kernel: global size (dims along the face's axes b, c), after each advance.
  *   vdsl_params_size_kernel: writes sizeof(vdsl_render_params), to check the host layout.
  *
- * stats: int[8] = [nan_count, have_first, x, y, z (float bits), nonfinite_count, 0, 0];
- * "first" NaN location is the first one to win an atomic race (any NaN location).
+ * stats: int[VDSL_CL_STATS_WORDS], slots VDSL_CL_STAT_* (march_codes.h) = [nan_count,
+ * have_first, x, y, z (float bits), nonfinite_count, 0, 0]; the "first" NaN location is the
+ * first one to win an atomic race (any NaN location).
  */
 #include "march.c"
 
 VDSL_INLINE void vdsl_cl_flush(const vdsl_acc *a, __global int *stats) {
     if (a->nan_count) {
-        atomic_add(&stats[0], a->nan_count);
-        if (a->have_first && atomic_cmpxchg(&stats[1], 0, 1) == 0) {
-            stats[2] = as_int(a->fx);
-            stats[3] = as_int(a->fy);
-            stats[4] = as_int(a->fz);
+        atomic_add(&stats[VDSL_CL_STAT_NAN_COUNT], a->nan_count);
+        if (a->have_first && atomic_cmpxchg(&stats[VDSL_CL_STAT_HAVE_FIRST], 0, 1) == 0) {
+            stats[VDSL_CL_STAT_FIRST_NAN] = as_int(a->fx);
+            stats[VDSL_CL_STAT_FIRST_NAN + 1] = as_int(a->fy);
+            stats[VDSL_CL_STAT_FIRST_NAN + 2] = as_int(a->fz);
         }
     }
-    if (a->nonfinite_count) atomic_add(&stats[5], a->nonfinite_count);
+    if (a->nonfinite_count) atomic_add(&stats[VDSL_CL_STAT_NONFINITE_COUNT], a->nonfinite_count);
 }
 
 __kernel void vdsl_render_kernel(__global const vdsl_render_params *p, VDSL_SCENE_DATA_T scene,
@@ -39,7 +40,7 @@ __kernel void vdsl_render_kernel(__global const vdsl_render_params *p, VDSL_SCEN
 
 /* DSM build, one face `fi` of `faces` (from the host's vdsl_dsm_faces), one plane q per
    pair of launches: advance every texel's running integral `run` (nu x nv floats, zeroed before
-   q = 0) to plane q, then resample plane q's vertices from I.  The same march.c functions as
+   q = 0) to plane q, then resample plane q's vertices from I.  The same dsm.c functions as
    the C build (which streams bands of texel rows through all planes instead). */
 __kernel void vdsl_dsm_advance_kernel(__global const vdsl_render_params *p, VDSL_SCENE_DATA_T scene,
                                       __global const vdsl_dsm_face *faces, int fi, int q,
@@ -63,6 +64,12 @@ __kernel void vdsl_dsm_resample_kernel(__global const vdsl_render_params *p,
     vdsl_dsm_resample(p, f, q, ib, ic, run, 0, f->nv - 1, store);
 }
 
-__kernel void vdsl_params_size_kernel(__global int *out) {
+/* Host checks: out[0] = sizeof(vdsl_render_params); out[1] = the lights whose compiled shadow
+   method (VDSL_LIGHT_SHADOW) is DSM, for p with every light_shadow NONE: 0 when the methods
+   come from the parameters (march.h's default). */
+__kernel void vdsl_params_size_kernel(__global const vdsl_render_params *p, __global int *out) {
+    int n = 0;
+    for (int l = 0; l < VDSL_NUM_LIGHTS; ++l) n += VDSL_LIGHT_SHADOW(l) == VDSL_SHADOW_DSM;
     out[0] = (int)sizeof(vdsl_render_params);
+    out[1] = n;
 }

@@ -11,14 +11,14 @@
  * one beyond +-1e30 (Inf included) becomes +-1e30; every replacement is counted (process-wide,
  * read with vdsl_grid_nonfinite_replaced).  vdsl_grid_set refuses such values (VDSL_ERR_ARG)
  * and vdsl_grid_create such a background. */
-#define VDSL_GRID_VALUE_MAX ((vdsl_real)1e30)
+#define VDSL_GRID_VALUE_MAX ((vdsl_grid_real)1e30)
 static int64_t g_nonfinite_replaced = 0;
 
 int64_t vdsl_grid_nonfinite_replaced(void) { return g_nonfinite_replaced; }
 
-static int is_finite_real(vdsl_real v) { return v <= VDSL_GRID_VALUE_MAX && v >= -VDSL_GRID_VALUE_MAX; }
+static int is_finite_real(vdsl_grid_real v) { return v <= VDSL_GRID_VALUE_MAX && v >= -VDSL_GRID_VALUE_MAX; }
 
-static vdsl_real finite_or(vdsl_real v, vdsl_real bg)
+static vdsl_grid_real finite_or(vdsl_grid_real v, vdsl_grid_real bg)
 {
     if (is_finite_real(v)) return v;
     g_nonfinite_replaced++;
@@ -28,8 +28,8 @@ static vdsl_real finite_or(vdsl_real v, vdsl_real bg)
 
 /* layout checks: the header must have no implicit padding so that OpenCL sees the same bytes */
 typedef char vdsl_header_size_check[(sizeof(vdsl_grid_header) ==
-                                     4 * 8 + 16 * 4 + 16 * sizeof(vdsl_real)) ? 1 : -1];
-typedef char vdsl_frustum_size_check[(sizeof(vdsl_frustum) == 24 * sizeof(vdsl_real)) ? 1 : -1];
+                                     4 * 8 + 16 * 4 + 16 * sizeof(vdsl_grid_real)) ? 1 : -1];
+typedef char vdsl_frustum_size_check[(sizeof(vdsl_frustum) == 24 * sizeof(vdsl_grid_real)) ? 1 : -1];
 
 static int ilog2_pow2(int v)
 {
@@ -59,8 +59,8 @@ static int grow(void **p, int64_t *cap, int64_t need, size_t elem)
 }
 
 vdsl_grid *vdsl_grid_create(int kind, int32_t nx, int32_t ny, int32_t nz, int channels,
-                            int block, int tile, const vdsl_real *background,
-                            const vdsl_real *origin, const vdsl_real *voxel_size)
+                            int block, int tile, const vdsl_grid_real *background,
+                            const vdsl_grid_real *origin, const vdsl_grid_real *voxel_size)
 {
     vdsl_grid *g;
     vdsl_grid_header *h;
@@ -100,7 +100,7 @@ vdsl_grid *vdsl_grid_create(int kind, int32_t nx, int32_t ny, int32_t nz, int ch
     for (c = 0; c < 3; c++) {
         h->origin[c] = origin ? origin[c] : 0;
         h->voxel_size[c] = voxel_size ? voxel_size[c] : 1;
-        h->inv_voxel_size[c] = (vdsl_real)1 / h->voxel_size[c];
+        h->inv_voxel_size[c] = (vdsl_grid_real)1 / h->voxel_size[c];
         if (!(h->voxel_size[c] > 0)) {
             free(g);
             return NULL;
@@ -109,7 +109,7 @@ vdsl_grid *vdsl_grid_create(int kind, int32_t nx, int32_t ny, int32_t nz, int ch
     if (kind == VDSL_GRID_DENSE) {
         const int64_t n = h->nvoxels * channels;
         int64_t e;
-        if (grow((void **)&g->data, &g->data_cap, n, sizeof(vdsl_real)) != VDSL_OK) {
+        if (grow((void **)&g->data, &g->data_cap, n, sizeof(vdsl_grid_real)) != VDSL_OK) {
             free(g);
             return NULL;
         }
@@ -144,7 +144,7 @@ vdsl_grid *vdsl_grid_create(int kind, int32_t nx, int32_t ny, int32_t nz, int ch
         h->ntop = (int64_t)h->tx * h->ty * h->tz;
         if (h->ntop > ((int64_t)1 << 40) ||
             grow((void **)&g->index, &g->index_cap, h->ntop + T3, sizeof(int32_t)) != VDSL_OK ||
-            grow((void **)&g->data, &g->data_cap, nb, sizeof(vdsl_real)) != VDSL_OK) {
+            grow((void **)&g->data, &g->data_cap, nb, sizeof(vdsl_grid_real)) != VDSL_OK) {
             free(g->index);
             free(g->data);
             free(g);
@@ -215,7 +215,7 @@ static int32_t block_get(vdsl_grid *g, int64_t bi, int64_t bj, int64_t bk, int a
     B3 = (int64_t)1 << (3 * h->log2_block);
     n = B3 * h->channels;
     if (h->nblocks >= 0x7fffffff - (empty == 0) ||
-        grow((void **)&g->data, &g->data_cap, h->data_len + n, sizeof(vdsl_real)) != VDSL_OK ||
+        grow((void **)&g->data, &g->data_cap, h->data_len + n, sizeof(vdsl_grid_real)) != VDSL_OK ||
         grow((void **)&g->block_coords, &g->coords_cap, 3 * ((int64_t)h->nblocks + 1), sizeof(int32_t)) != VDSL_OK) {
         *err = VDSL_ERR_NOMEM;
         return -1;
@@ -233,7 +233,7 @@ static int32_t block_get(vdsl_grid *g, int64_t bi, int64_t bj, int64_t bk, int a
     return b;
 }
 
-int vdsl_grid_set(vdsl_grid *g, int64_t i, int64_t j, int64_t k, const vdsl_real *value)
+int vdsl_grid_set(vdsl_grid *g, int64_t i, int64_t j, int64_t k, const vdsl_grid_real *value)
 {
     vdsl_grid_header *h = &g->h;
     int64_t o;
@@ -254,7 +254,7 @@ int vdsl_grid_set(vdsl_grid *g, int64_t i, int64_t j, int64_t k, const vdsl_real
     return VDSL_OK;
 }
 
-int vdsl_grid_get(const vdsl_grid *g, int64_t i, int64_t j, int64_t k, vdsl_real *value)
+int vdsl_grid_get(const vdsl_grid *g, int64_t i, int64_t j, int64_t k, vdsl_grid_real *value)
 {
     const vdsl_grid_header *h = &g->h;
     const int64_t o = vdsl_grid_offset(h, g->index, i, j, k);
@@ -265,7 +265,7 @@ int vdsl_grid_get(const vdsl_grid *g, int64_t i, int64_t j, int64_t k, vdsl_real
                ? VDSL_ERR_RANGE : VDSL_OK;
 }
 
-int64_t vdsl_grid_set_many(vdsl_grid *g, int64_t n, const int64_t *ijk, const vdsl_real *values)
+int64_t vdsl_grid_set_many(vdsl_grid *g, int64_t n, const int64_t *ijk, const vdsl_grid_real *values)
 {
     int64_t p, failed = 0;
     for (p = 0; p < n; p++)
@@ -274,7 +274,7 @@ int64_t vdsl_grid_set_many(vdsl_grid *g, int64_t n, const int64_t *ijk, const vd
     return failed;
 }
 
-void vdsl_grid_get_many(const vdsl_grid *g, int64_t n, const int64_t *ijk, vdsl_real *values)
+void vdsl_grid_get_many(const vdsl_grid *g, int64_t n, const int64_t *ijk, vdsl_grid_real *values)
 {
     int64_t p;
     for (p = 0; p < n; p++)
@@ -282,7 +282,7 @@ void vdsl_grid_get_many(const vdsl_grid *g, int64_t n, const int64_t *ijk, vdsl_
 }
 
 int vdsl_grid_sample_many(const vdsl_grid *g, const vdsl_frustum *frustum, int64_t n,
-                          const vdsl_real *xyz, int order, int boundary, vdsl_real *out)
+                          const vdsl_grid_real *xyz, int order, int boundary, vdsl_grid_real *out)
 {
     int64_t p;
     const int ch = g->h.channels;
@@ -299,8 +299,8 @@ int vdsl_grid_sample_many(const vdsl_grid *g, const vdsl_frustum *frustum, int64
     return VDSL_OK;
 }
 
-int vdsl_grid_gradient_many(const vdsl_grid *g, int64_t n, const vdsl_real *xyz, int fd_order,
-                            int order, int boundary, vdsl_real *out)
+int vdsl_grid_gradient_many(const vdsl_grid *g, int64_t n, const vdsl_grid_real *xyz, int fd_order,
+                            int order, int boundary, vdsl_grid_real *out)
 {
     int64_t p;
     const int ch = g->h.channels;
@@ -313,8 +313,8 @@ int vdsl_grid_gradient_many(const vdsl_grid *g, int64_t n, const vdsl_real *xyz,
 }
 
 int vdsl_frustum_gradient_many(const vdsl_grid *g, const vdsl_frustum *frustum, int64_t n,
-                               const vdsl_real *xyz, int fd_order, int order, int boundary,
-                               vdsl_real *out)
+                               const vdsl_grid_real *xyz, int fd_order, int order, int boundary,
+                               vdsl_grid_real *out)
 {
     int64_t p;
     const int ch = g->h.channels;
@@ -335,29 +335,29 @@ typedef struct stamp_ctx {
     vdsl_batch_fn field;
     vdsl_interval_fn interval;
     int blend;
-    vdsl_real alpha;
+    vdsl_grid_real alpha;
     int64_t v0[3], v1[3];     /* voxel range [v0, v1) of samples inside the box */
-    vdsl_real lo[3], hi[3];   /* the box (frustum grids test each sample) */
-    vdsl_real *xyz, *vals;    /* per-block buffers */
+    vdsl_grid_real lo[3], hi[3];   /* the box (frustum grids test each sample) */
+    vdsl_grid_real *xyz, *vals;    /* per-block buffers */
     int64_t *offs;
     int err;
 } stamp_ctx;
 
-static vdsl_real blend1(int blend, vdsl_real alpha, vdsl_real g, vdsl_real f)
+static vdsl_grid_real blend1(int blend, vdsl_grid_real alpha, vdsl_grid_real g, vdsl_grid_real f)
 {
     switch (blend) {
     case VDSL_BLEND_ADD: return g + f;
     case VDSL_BLEND_REPLACE: return f;
     case VDSL_BLEND_MAX: return f > g ? f : g;
     case VDSL_BLEND_MIN: return f < g ? f : g;
-    default: return g * alpha + f * ((vdsl_real)1 - alpha);
+    default: return g * alpha + f * ((vdsl_grid_real)1 - alpha);
     }
 }
 
-static vdsl_real sample_pos(const stamp_ctx *s, int axis, int64_t i)
+static vdsl_grid_real sample_pos(const stamp_ctx *s, int axis, int64_t i)
 {
     const vdsl_grid_header *h = &s->g->h;
-    return h->origin[axis] + ((vdsl_real)i + (vdsl_real)0.5) * h->voxel_size[axis];
+    return h->origin[axis] + ((vdsl_grid_real)i + (vdsl_grid_real)0.5) * h->voxel_size[axis];
 }
 
 /* Voxel range of block b clipped to the stamp range; returns 0 if empty. */
@@ -390,7 +390,7 @@ static int64_t voxel_off(const vdsl_grid *g, int32_t bn, int64_t i, int64_t j, i
 }
 
 /* Blend a constant into the part of block b inside the range, allocating it if needed. */
-static void const_block(stamp_ctx *s, const int64_t *b, const vdsl_real *cval, int alloc)
+static void const_block(stamp_ctx *s, const int64_t *b, const vdsl_grid_real *cval, int alloc)
 {
     vdsl_grid *g = s->g;
     const int ch = g->h.channels;
@@ -407,11 +407,12 @@ static void const_block(stamp_ctx *s, const int64_t *b, const vdsl_real *cval, i
     for (k = a0[2]; k < a1[2]; k++)
         for (j = a0[1]; j < a1[1]; j++)
             for (i = a0[0]; i < a1[0]; i++) {
-                vdsl_real *p;
+                vdsl_grid_real *p;
                 if (s->fr) {
-                    vdsl_real w[3];
-                    vdsl_frustum_cell_to_world(s->fr, (vdsl_real)i + (vdsl_real)0.5,
-                                               (vdsl_real)j + (vdsl_real)0.5, (vdsl_real)k + (vdsl_real)0.5, w);
+                    vdsl_grid_real w[3];
+                    vdsl_frustum_cell_to_world(s->fr, (vdsl_grid_real)i + (vdsl_grid_real)0.5,
+                                               (vdsl_grid_real)j + (vdsl_grid_real)0.5,
+                                               (vdsl_grid_real)k + (vdsl_grid_real)0.5, w);
                     if (!(w[0] >= s->lo[0] && w[0] <= s->hi[0] && w[1] >= s->lo[1] && w[1] <= s->hi[1] &&
                           w[2] >= s->lo[2] && w[2] <= s->hi[2]))
                         continue;
@@ -436,10 +437,11 @@ static void eval_block(stamp_ctx *s, const int64_t *b)
     for (k = a0[2]; k < a1[2]; k++)
         for (j = a0[1]; j < a1[1]; j++)
             for (i = a0[0]; i < a1[0]; i++) {
-                vdsl_real *x = s->xyz + 3 * n;
+                vdsl_grid_real *x = s->xyz + 3 * n;
                 if (s->fr) {
-                    vdsl_frustum_cell_to_world(s->fr, (vdsl_real)i + (vdsl_real)0.5,
-                                               (vdsl_real)j + (vdsl_real)0.5, (vdsl_real)k + (vdsl_real)0.5, x);
+                    vdsl_frustum_cell_to_world(s->fr, (vdsl_grid_real)i + (vdsl_grid_real)0.5,
+                                               (vdsl_grid_real)j + (vdsl_grid_real)0.5,
+                                               (vdsl_grid_real)k + (vdsl_grid_real)0.5, x);
                     if (!(x[0] >= s->lo[0] && x[0] <= s->hi[0] && x[1] >= s->lo[1] && x[1] <= s->hi[1] &&
                           x[2] >= s->lo[2] && x[2] <= s->hi[2]))
                         continue;
@@ -465,7 +467,7 @@ static void eval_block(stamp_ctx *s, const int64_t *b)
             int keep = 0;
             for (p = 0; p < n && !keep; p++)
                 for (c = 0; c < ch; c++) {
-                    const vdsl_real bg = h->background[c];
+                    const vdsl_grid_real bg = h->background[c];
                     if (blend1(s->blend, s->alpha, bg, s->vals[p * ch + c]) != bg) {
                         keep = 1;
                         break;
@@ -479,18 +481,18 @@ static void eval_block(stamp_ctx *s, const int64_t *b)
         }
     }
     {
-        vdsl_real *base = g->data;
+        vdsl_grid_real *base = g->data;
         if (h->kind != VDSL_GRID_DENSE)
             base += ((int64_t)bn << (3 * h->log2_block)) * ch;
         for (p = 0; p < n; p++) {
-            vdsl_real *d = base + s->offs[p];
+            vdsl_grid_real *d = base + s->offs[p];
             for (c = 0; c < ch; c++)
                 d[c] = finite_or(blend1(s->blend, s->alpha, d[c], s->vals[p * ch + c]), h->background[c]);
         }
     }
 }
 
-static int blend_is_identity(const stamp_ctx *s, const vdsl_real *cval)
+static int blend_is_identity(const stamp_ctx *s, const vdsl_grid_real *cval)
 {
     int c;
     for (c = 0; c < s->g->h.channels; c++) {
@@ -523,7 +525,7 @@ static void stamp_region(stamp_ctx *s, const int64_t *b0, const int64_t *b1)
         vol *= b1[d] - b0[d];
     }
     if (s->interval && !s->fr) {
-        vdsl_real lo[3], hi[3], bounds[2 * VDSL_MAX_CHANNELS];
+        vdsl_grid_real lo[3], hi[3], bounds[2 * VDSL_MAX_CHANNELS];
         int constant = 1;
         for (d = 0; d < 3; d++) {
             lo[d] = sample_pos(s, d, a0[d]);
@@ -534,7 +536,7 @@ static void stamp_region(stamp_ctx *s, const int64_t *b0, const int64_t *b1)
             if (!(bounds[2 * c] == bounds[2 * c + 1]))
                 constant = 0;
         if (constant) {
-            vdsl_real cval[VDSL_MAX_CHANNELS];
+            vdsl_grid_real cval[VDSL_MAX_CHANNELS];
             int noop_on_bg = 1;
             int64_t b[3];
             for (c = 0; c < ch; c++) {
@@ -593,7 +595,7 @@ static void stamp_region(stamp_ctx *s, const int64_t *b0, const int64_t *b1)
     }
 }
 
-static int64_t ceil_index(vdsl_real c)
+static int64_t ceil_index(vdsl_grid_real c)
 {
     /* smallest i with i + 1/2 >= c, clamped to a sane range */
     double u = (double)c - 0.5;
@@ -608,8 +610,8 @@ static int64_t ceil_index(vdsl_real c)
 }
 
 int vdsl_grid_stamp(vdsl_grid *g, const vdsl_frustum *frustum, vdsl_batch_fn field,
-                    vdsl_interval_fn interval, const vdsl_real *lo, const vdsl_real *hi,
-                    int blend, vdsl_real alpha)
+                    vdsl_interval_fn interval, const vdsl_grid_real *lo, const vdsl_grid_real *hi,
+                    int blend, vdsl_grid_real alpha)
 {
     stamp_ctx s;
     vdsl_grid_header *h = &g->h;
@@ -651,8 +653,8 @@ int vdsl_grid_stamp(vdsl_grid *g, const vdsl_frustum *frustum, vdsl_batch_fn fie
         b0[d] = s.v0[d] >> h->log2_block;
         b1[d] = ((s.v1[d] - 1) >> h->log2_block) + 1;
     }
-    s.xyz = (vdsl_real *)malloc((size_t)(3 * B * B * B) * sizeof(vdsl_real));
-    s.vals = (vdsl_real *)malloc((size_t)(h->channels * B * B * B) * sizeof(vdsl_real));
+    s.xyz = (vdsl_grid_real *)malloc((size_t)(3 * B * B * B) * sizeof(vdsl_grid_real));
+    s.vals = (vdsl_grid_real *)malloc((size_t)(h->channels * B * B * B) * sizeof(vdsl_grid_real));
     s.offs = (int64_t *)malloc((size_t)(B * B * B) * sizeof(int64_t));
     if (!s.xyz || !s.vals || !s.offs) {
         free(s.xyz); free(s.vals); free(s.offs);
@@ -667,20 +669,20 @@ int vdsl_grid_stamp(vdsl_grid *g, const vdsl_frustum *frustum, vdsl_batch_fn fie
 
 /* --------------------------------------------------------------------------------------------
  * frustum */
-static void normalize3(vdsl_real *a)
+static void normalize3(vdsl_grid_real *a)
 {
     const double l = sqrt((double)a[0] * a[0] + (double)a[1] * a[1] + (double)a[2] * a[2]);
-    a[0] = (vdsl_real)(a[0] / l);
-    a[1] = (vdsl_real)(a[1] / l);
-    a[2] = (vdsl_real)(a[2] / l);
+    a[0] = (vdsl_grid_real)(a[0] / l);
+    a[1] = (vdsl_grid_real)(a[1] / l);
+    a[2] = (vdsl_grid_real)(a[2] / l);
 }
 
-void vdsl_frustum_init(vdsl_frustum *f, const vdsl_real eye[3], const vdsl_real view[3],
-                       const vdsl_real up[3], vdsl_real fov_deg, vdsl_real aspect,
-                       vdsl_real dnear, vdsl_real dfar, int32_t nx, int32_t ny, int32_t nz)
+void vdsl_frustum_init(vdsl_frustum *f, const vdsl_grid_real eye[3], const vdsl_grid_real view[3],
+                       const vdsl_grid_real up[3], vdsl_grid_real fov_deg, vdsl_grid_real aspect,
+                       vdsl_grid_real dnear, vdsl_grid_real dfar, int32_t nx, int32_t ny, int32_t nz)
 {
     int d;
-    vdsl_real dd;
+    vdsl_grid_real dd;
     memset(f, 0, sizeof *f);
     for (d = 0; d < 3; d++) {
         f->eye[d] = eye[d];
@@ -697,27 +699,27 @@ void vdsl_frustum_init(vdsl_frustum *f, const vdsl_real eye[3], const vdsl_real 
     f->u[1] = f->v[2] * f->n[0] - f->v[0] * f->n[2];
     f->u[2] = f->v[0] * f->n[1] - f->v[1] * f->n[0];
     normalize3(f->u);
-    f->tan_half_fov = (vdsl_real)tan((double)fov_deg * 3.14159265358979323846 / 360.0);
-    f->inv_tan_half_fov = (vdsl_real)1 / f->tan_half_fov;
+    f->tan_half_fov = (vdsl_grid_real)tan((double)fov_deg * 3.14159265358979323846 / 360.0);
+    f->inv_tan_half_fov = (vdsl_grid_real)1 / f->tan_half_fov;
     f->aspect = aspect;
     f->dnear = dnear;
     f->dfar = dfar;
-    f->inv_depth = (vdsl_real)1 / (dfar - dnear);
-    f->res[0] = (vdsl_real)nx;
-    f->res[1] = (vdsl_real)ny;
-    f->res[2] = (vdsl_real)nz;
+    f->inv_depth = (vdsl_grid_real)1 / (dfar - dnear);
+    f->res[0] = (vdsl_grid_real)nx;
+    f->res[1] = (vdsl_grid_real)ny;
+    f->res[2] = (vdsl_grid_real)nz;
 }
 
-void vdsl_frustum_world_to_cell_many(const vdsl_frustum *f, int64_t n, const vdsl_real *xyz,
-                                     vdsl_real *out)
+void vdsl_frustum_world_to_cell_many(const vdsl_frustum *f, int64_t n, const vdsl_grid_real *xyz,
+                                     vdsl_grid_real *out)
 {
     int64_t p;
     for (p = 0; p < n; p++)
         vdsl_frustum_world_to_cell(f, xyz[3 * p], xyz[3 * p + 1], xyz[3 * p + 2], out + 3 * p);
 }
 
-void vdsl_frustum_cell_to_world_many(const vdsl_frustum *f, int64_t n, const vdsl_real *cijk,
-                                     vdsl_real *out)
+void vdsl_frustum_cell_to_world_many(const vdsl_frustum *f, int64_t n, const vdsl_grid_real *cijk,
+                                     vdsl_grid_real *out)
 {
     int64_t p;
     for (p = 0; p < n; p++)
@@ -729,13 +731,13 @@ void vdsl_frustum_cell_to_world_many(const vdsl_frustum *f, int64_t n, const vds
 int64_t vdsl_grid_bytes(const vdsl_grid *g)
 {
     return (int64_t)sizeof(vdsl_grid) + g->h.index_len * (int64_t)sizeof(int32_t) +
-           g->h.data_len * (int64_t)sizeof(vdsl_real) + 3 * (int64_t)g->h.nblocks * (int64_t)sizeof(int32_t);
+           g->h.data_len * (int64_t)sizeof(vdsl_grid_real) + 3 * (int64_t)g->h.nblocks * (int64_t)sizeof(int32_t);
 }
 
 int64_t vdsl_grid_capacity_bytes(const vdsl_grid *g)
 {
     return (int64_t)sizeof(vdsl_grid) + g->index_cap * (int64_t)sizeof(int32_t) +
-           g->data_cap * (int64_t)sizeof(vdsl_real) + g->coords_cap * (int64_t)sizeof(int32_t);
+           g->data_cap * (int64_t)sizeof(vdsl_grid_real) + g->coords_cap * (int64_t)sizeof(int32_t);
 }
 
 static int shrink(void **p, int64_t *cap, int64_t len, size_t elem)
@@ -754,7 +756,7 @@ static int shrink(void **p, int64_t *cap, int64_t len, size_t elem)
 int vdsl_grid_shrink_to_fit(vdsl_grid *g)
 {
     int r = shrink((void **)&g->index, &g->index_cap, g->h.index_len, sizeof(int32_t));
-    r |= shrink((void **)&g->data, &g->data_cap, g->h.data_len, sizeof(vdsl_real));
+    r |= shrink((void **)&g->data, &g->data_cap, g->h.data_len, sizeof(vdsl_grid_real));
     r |= shrink((void **)&g->block_coords, &g->coords_cap, 3 * (int64_t)g->h.nblocks, sizeof(int32_t));
     return r ? VDSL_ERR_NOMEM : VDSL_OK;
 }
@@ -768,8 +770,8 @@ double vdsl_grid_fraction_allocated(const vdsl_grid *g)
 
 int64_t vdsl_grid_header_size(void) { return (int64_t)sizeof(vdsl_grid_header); }
 int64_t vdsl_grid_frustum_size(void) { return (int64_t)sizeof(vdsl_frustum); }
-int vdsl_grid_real_size(void) { return (int)sizeof(vdsl_real); }
+int vdsl_grid_real_size(void) { return (int)sizeof(vdsl_grid_real); }
 vdsl_grid_header *vdsl_grid_header_ptr(vdsl_grid *g) { return &g->h; }
 int32_t *vdsl_grid_index_ptr(vdsl_grid *g) { return g->index; }
-vdsl_real *vdsl_grid_data_ptr(vdsl_grid *g) { return g->data; }
+vdsl_grid_real *vdsl_grid_data_ptr(vdsl_grid *g) { return g->data; }
 int32_t *vdsl_grid_block_coords_ptr(vdsl_grid *g) { return g->block_coords; }

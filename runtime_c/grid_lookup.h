@@ -3,7 +3,7 @@
  * A grid is three flat, pointer-free arrays that move unchanged between host and device:
  *   vdsl_grid_header  h      small POD header (sizes, transform, background)
  *   int32_t           index  block index (empty for dense grids)
- *   vdsl_real         data   voxel payload, `channels` values per voxel (1 = float, 4 = RGBA)
+ *   vdsl_grid_real         data   voxel payload, `channels` values per voxel (1 = float, 4 = RGBA)
  *
  * Kinds:
  *   VDSL_GRID_DENSE   data[(i + nx*(j + ny*k))*channels + c]
@@ -29,7 +29,7 @@
  * Floating point: every multiply-add is an explicit fma and there are no divisions, so C and
  * OpenCL give bit-identical results whatever the contraction settings.
  *
- * Build with -DVDSL_GRID_DOUBLE for a float64 variant (vdsl_real = double) used by the tests;
+ * Build with -DVDSL_GRID_DOUBLE for a float64 variant (vdsl_grid_real = double) used by the tests;
  * the OpenCL kernels use the default float build.
  */
 #ifndef VDSL_GRID_LOOKUP_H
@@ -42,12 +42,12 @@
   #ifdef VDSL_OPENCL
     #pragma OPENCL EXTENSION cl_khr_fp64 : enable
   #endif
-  typedef double vdsl_real;
+  typedef double vdsl_grid_real;
   #define VDSL_FLOOR floor
   #define VDSL_FMA fma
   #define VDSL_SQRT sqrt
 #else
-  typedef float vdsl_real;
+  typedef float vdsl_grid_real;
   #ifdef VDSL_OPENCL
     #define VDSL_FLOOR floor
     #define VDSL_FMA fma
@@ -78,7 +78,7 @@ typedef struct vdsl_grid_header {
     int64_t nvoxels;      /* nx*ny*nz */
     int64_t ntop;         /* SPARSE1: bx*by*bz; SPARSE2: tx*ty*tz (top-level entries) */
     int64_t index_len;    /* int32 entries used in index */
-    int64_t data_len;     /* vdsl_real entries used in data */
+    int64_t data_len;     /* vdsl_grid_real entries used in data */
     int32_t kind;         /* VDSL_GRID_DENSE / SPARSE1 / SPARSE2 */
     int32_t channels;     /* 1 or 4 */
     int32_t log2_block;   /* B = 1 << log2_block voxels per block edge */
@@ -89,11 +89,11 @@ typedef struct vdsl_grid_header {
     int32_t nblocks;      /* blocks allocated */
     int32_t ntiles;       /* tiles allocated (SPARSE2) */
     int32_t pad0;
-    vdsl_real background[4];
-    vdsl_real origin[3];
-    vdsl_real voxel_size[3];
-    vdsl_real inv_voxel_size[3];
-    vdsl_real pad1[3];
+    vdsl_grid_real background[4];
+    vdsl_grid_real origin[3];
+    vdsl_grid_real voxel_size[3];
+    vdsl_grid_real inv_voxel_size[3];
+    vdsl_grid_real pad1[3];
 } vdsl_grid_header;
 
 /* Per-kind value offsets: the element offset at which voxel (i,j,k)'s first channel can be read,
@@ -213,18 +213,18 @@ VDSL_INLINE int64_t vdsl_grid_offset(const VDSL_GLOBAL vdsl_grid_header *h,
 /* Per-kind lookups of channel c at voxel (i,j,k) (background where unallocated or outside); in a
  * loop over one grid, call the kind's function (see the value offsets above). */
 #define VDSL_GRID_LOOKUP_KIND(KIND)                                                              \
-    VDSL_INLINE vdsl_real vdsl_grid_lookup_##KIND##_c(const VDSL_GLOBAL vdsl_grid_header *h,      \
+    VDSL_INLINE vdsl_grid_real vdsl_grid_lookup_##KIND##_c(const VDSL_GLOBAL vdsl_grid_header *h,      \
                                                       const VDSL_GLOBAL int32_t *index,          \
-                                                      const VDSL_GLOBAL vdsl_real *data,         \
+                                                      const VDSL_GLOBAL vdsl_grid_real *data,         \
                                                       int64_t i, int64_t j, int64_t k, int c)    \
     {                                                                                            \
-        const vdsl_real bg = h->background[c];                                                   \
+        const vdsl_grid_real bg = h->background[c];                                                   \
         const int64_t o = vdsl_grid_value_offset_##KIND(h, index, i, j, k);                      \
         return o < 0 ? bg : data[o + c];                                                         \
     }                                                                                            \
-    VDSL_INLINE vdsl_real vdsl_grid_lookup_##KIND(const VDSL_GLOBAL vdsl_grid_header *h,          \
+    VDSL_INLINE vdsl_grid_real vdsl_grid_lookup_##KIND(const VDSL_GLOBAL vdsl_grid_header *h,          \
                                                   const VDSL_GLOBAL int32_t *index,              \
-                                                  const VDSL_GLOBAL vdsl_real *data,             \
+                                                  const VDSL_GLOBAL vdsl_grid_real *data,             \
                                                   int64_t i, int64_t j, int64_t k)               \
     {                                                                                            \
         return vdsl_grid_lookup_##KIND##_c(h, index, data, i, j, k, 0);                          \
@@ -234,30 +234,30 @@ VDSL_GRID_LOOKUP_KIND(sparse1)
 
 /* two-level: inside the grid the offset is never -1, so nothing is tested after the bounds
  * (written out so the compiler need not prove o >= 0: one test and a select fewer) */
-VDSL_INLINE vdsl_real vdsl_grid_lookup_sparse2_c(const VDSL_GLOBAL vdsl_grid_header *h,
+VDSL_INLINE vdsl_grid_real vdsl_grid_lookup_sparse2_c(const VDSL_GLOBAL vdsl_grid_header *h,
                                                  const VDSL_GLOBAL int32_t *index,
-                                                 const VDSL_GLOBAL vdsl_real *data,
+                                                 const VDSL_GLOBAL vdsl_grid_real *data,
                                                  int64_t i, int64_t j, int64_t k, int c)
 {
     const int64_t tx = h->tx, ty = h->ty, tz = h->tz, ch = h->channels, ntop = h->ntop;
     const int32_t lb = h->log2_block, lt = h->log2_tile;
-    const vdsl_real bg = h->background[c];
+    const vdsl_grid_real bg = h->background[c];
     if (!vdsl_grid_sparse2_inside(tx, ty, tz, lb + lt, i, j, k))
         return bg;
     return data[vdsl_grid_sparse2_offset_in(index, ntop, tx, ty, lb, lt, ch, i, j, k) + c];
 }
-VDSL_INLINE vdsl_real vdsl_grid_lookup_sparse2(const VDSL_GLOBAL vdsl_grid_header *h,
+VDSL_INLINE vdsl_grid_real vdsl_grid_lookup_sparse2(const VDSL_GLOBAL vdsl_grid_header *h,
                                                const VDSL_GLOBAL int32_t *index,
-                                               const VDSL_GLOBAL vdsl_real *data,
+                                               const VDSL_GLOBAL vdsl_grid_real *data,
                                                int64_t i, int64_t j, int64_t k)
 {
     return vdsl_grid_lookup_sparse2_c(h, index, data, i, j, k, 0);
 }
 
 /* Value of channel c at voxel (i,j,k) (background where unallocated or outside). */
-VDSL_INLINE vdsl_real vdsl_grid_lookup_c(const VDSL_GLOBAL vdsl_grid_header *h,
+VDSL_INLINE vdsl_grid_real vdsl_grid_lookup_c(const VDSL_GLOBAL vdsl_grid_header *h,
                                          const VDSL_GLOBAL int32_t *index,
-                                         const VDSL_GLOBAL vdsl_real *data,
+                                         const VDSL_GLOBAL vdsl_grid_real *data,
                                          int64_t i, int64_t j, int64_t k, int c)
 {
     const int64_t o = vdsl_grid_value_offset(h, index, i, j, k);
@@ -265,9 +265,9 @@ VDSL_INLINE vdsl_real vdsl_grid_lookup_c(const VDSL_GLOBAL vdsl_grid_header *h,
 }
 
 /* Channel 0 at voxel (i,j,k). */
-VDSL_INLINE vdsl_real vdsl_grid_lookup(const VDSL_GLOBAL vdsl_grid_header *h,
+VDSL_INLINE vdsl_grid_real vdsl_grid_lookup(const VDSL_GLOBAL vdsl_grid_header *h,
                                        const VDSL_GLOBAL int32_t *index,
-                                       const VDSL_GLOBAL vdsl_real *data,
+                                       const VDSL_GLOBAL vdsl_grid_real *data,
                                        int64_t i, int64_t j, int64_t k)
 {
     return vdsl_grid_lookup_c(h, index, data, i, j, k, 0);
@@ -309,8 +309,8 @@ VDSL_INLINE int64_t vdsl_grid_value_offset_b(const VDSL_GLOBAL vdsl_grid_header 
 }
 
 /* Keeps a cell coordinate castable to int64 (NaN and far-away points land far outside). */
-#define VDSL_GRID_COORD_LIMIT ((vdsl_real)4.0e9)
-VDSL_INLINE vdsl_real vdsl_grid_sane(vdsl_real u)
+#define VDSL_GRID_COORD_LIMIT ((vdsl_grid_real)4.0e9)
+VDSL_INLINE vdsl_grid_real vdsl_grid_sane(vdsl_grid_real u)
 {
     return !(u >= -VDSL_GRID_COORD_LIMIT) ? -VDSL_GRID_COORD_LIMIT
                                           : (u > VDSL_GRID_COORD_LIMIT ? VDSL_GRID_COORD_LIMIT : u);
@@ -318,7 +318,7 @@ VDSL_INLINE vdsl_real vdsl_grid_sane(vdsl_real u)
 
 /* World position -> cell coordinate (sample i at i + 1/2). */
 VDSL_INLINE void vdsl_grid_world_to_cell(const VDSL_GLOBAL vdsl_grid_header *h,
-                                         vdsl_real x, vdsl_real y, vdsl_real z, vdsl_real *c)
+                                         vdsl_grid_real x, vdsl_grid_real y, vdsl_grid_real z, vdsl_grid_real *c)
 {
     c[0] = (x - h->origin[0]) * h->inv_voxel_size[0];
     c[1] = (y - h->origin[1]) * h->inv_voxel_size[1];
@@ -329,14 +329,14 @@ VDSL_INLINE void vdsl_grid_world_to_cell(const VDSL_GLOBAL vdsl_grid_header *h,
  * values to out. */
 VDSL_INLINE void vdsl_grid_sample_linear_cell(const VDSL_GLOBAL vdsl_grid_header *h,
                                               const VDSL_GLOBAL int32_t *index,
-                                              const VDSL_GLOBAL vdsl_real *data,
-                                              vdsl_real cx, vdsl_real cy, vdsl_real cz,
-                                              int boundary, vdsl_real *out)
+                                              const VDSL_GLOBAL vdsl_grid_real *data,
+                                              vdsl_grid_real cx, vdsl_grid_real cy, vdsl_grid_real cz,
+                                              int boundary, vdsl_grid_real *out)
 {
-    const vdsl_real ux = vdsl_grid_sane(cx - (vdsl_real)0.5), uy = vdsl_grid_sane(cy - (vdsl_real)0.5),
-                    uz = vdsl_grid_sane(cz - (vdsl_real)0.5);
-    const vdsl_real fx = VDSL_FLOOR(ux), fy = VDSL_FLOOR(uy), fz = VDSL_FLOOR(uz);
-    const vdsl_real wx = ux - fx, wy = uy - fy, wz = uz - fz;
+    const vdsl_grid_real ux = vdsl_grid_sane(cx - (vdsl_grid_real)0.5), uy = vdsl_grid_sane(cy - (vdsl_grid_real)0.5),
+                    uz = vdsl_grid_sane(cz - (vdsl_grid_real)0.5);
+    const vdsl_grid_real fx = VDSL_FLOOR(ux), fy = VDSL_FLOOR(uy), fz = VDSL_FLOOR(uz);
+    const vdsl_grid_real wx = ux - fx, wy = uy - fy, wz = uz - fz;
     const int64_t i = (int64_t)fx, j = (int64_t)fy, k = (int64_t)fz;
     int64_t o[8];
     int n, c;
@@ -344,8 +344,8 @@ VDSL_INLINE void vdsl_grid_sample_linear_cell(const VDSL_GLOBAL vdsl_grid_header
         o[n] = vdsl_grid_value_offset_b(h, index, i + (n & 1), j + ((n >> 1) & 1),
                                         k + ((n >> 2) & 1), boundary);
     for (c = 0; c < h->channels; c++) {
-        vdsl_real g[8];
-        vdsl_real a0, a1, a2, a3, b0, b1;
+        vdsl_grid_real g[8];
+        vdsl_grid_real a0, a1, a2, a3, b0, b1;
         for (n = 0; n < 8; n++)
             g[n] = o[n] < 0 ? h->background[c] : data[o[n] + c];
         a0 = VDSL_FMA(wx, g[1] - g[0], g[0]);
@@ -359,28 +359,28 @@ VDSL_INLINE void vdsl_grid_sample_linear_cell(const VDSL_GLOBAL vdsl_grid_header
 }
 
 /* Trilinear sample of channel 0 at world (x,y,z), background outside. */
-VDSL_INLINE vdsl_real vdsl_grid_sample_linear(const VDSL_GLOBAL vdsl_grid_header *h,
+VDSL_INLINE vdsl_grid_real vdsl_grid_sample_linear(const VDSL_GLOBAL vdsl_grid_header *h,
                                               const VDSL_GLOBAL int32_t *index,
-                                              const VDSL_GLOBAL vdsl_real *data,
-                                              vdsl_real x, vdsl_real y, vdsl_real z)
+                                              const VDSL_GLOBAL vdsl_grid_real *data,
+                                              vdsl_grid_real x, vdsl_grid_real y, vdsl_grid_real z)
 {
-    vdsl_real c[3], out[VDSL_MAX_CHANNELS];
+    vdsl_grid_real c[3], out[VDSL_MAX_CHANNELS];
     vdsl_grid_world_to_cell(h, x, y, z, c);
     vdsl_grid_sample_linear_cell(h, index, data, c[0], c[1], c[2], VDSL_BOUNDARY_BACKGROUND, out);
     return out[0];
 }
 
-VDSL_TABLE vdsl_real vdsl_lagrange_table[] = VDSL_LAGRANGE_TABLE_INIT;
-VDSL_TABLE vdsl_real vdsl_fd_table[] = VDSL_FD_TABLE_INIT;
+VDSL_TABLE vdsl_grid_real vdsl_lagrange_table[] = VDSL_LAGRANGE_TABLE_INIT;
+VDSL_TABLE vdsl_grid_real vdsl_fd_table[] = VDSL_FD_TABLE_INIT;
 
 /* The 2N weights w_j(t), j = -N+1..N, of order-N interpolation (eq. 4.15, Horner). */
-VDSL_INLINE void vdsl_lagrange_weights(int order, vdsl_real t, vdsl_real *w)
+VDSL_INLINE void vdsl_lagrange_weights(int order, vdsl_grid_real t, vdsl_grid_real *w)
 {
     const int n2 = 2 * order;
     const int base = VDSL_LAGRANGE_OFFSET(order);
     int jj, r;
     for (jj = 0; jj < n2; jj++) {
-        vdsl_real acc = vdsl_lagrange_table[base + jj * n2 + n2 - 1];
+        vdsl_grid_real acc = vdsl_lagrange_table[base + jj * n2 + n2 - 1];
         for (r = n2 - 2; r >= 0; r--)
             acc = VDSL_FMA(acc, t, vdsl_lagrange_table[base + jj * n2 + r]);
         w[jj] = acc;
@@ -391,13 +391,13 @@ VDSL_INLINE void vdsl_lagrange_weights(int order, vdsl_real t, vdsl_real *w)
  * clamped to 1..VDSL_MAX_INTERP_ORDER. */
 VDSL_INLINE void vdsl_grid_sample_cell(const VDSL_GLOBAL vdsl_grid_header *h,
                                        const VDSL_GLOBAL int32_t *index,
-                                       const VDSL_GLOBAL vdsl_real *data,
-                                       vdsl_real cx, vdsl_real cy, vdsl_real cz,
-                                       int order, int boundary, vdsl_real *out)
+                                       const VDSL_GLOBAL vdsl_grid_real *data,
+                                       vdsl_grid_real cx, vdsl_grid_real cy, vdsl_grid_real cz,
+                                       int order, int boundary, vdsl_grid_real *out)
 {
-    vdsl_real wx[2 * VDSL_MAX_INTERP_ORDER], wy[2 * VDSL_MAX_INTERP_ORDER],
+    vdsl_grid_real wx[2 * VDSL_MAX_INTERP_ORDER], wy[2 * VDSL_MAX_INTERP_ORDER],
         wz[2 * VDSL_MAX_INTERP_ORDER];
-    vdsl_real ux, uy, uz, fx, fy, fz;
+    vdsl_grid_real ux, uy, uz, fx, fy, fz;
     int64_t i, j, k;
     int a, b, d, c, n2;
     if (order <= 1) {
@@ -407,9 +407,9 @@ VDSL_INLINE void vdsl_grid_sample_cell(const VDSL_GLOBAL vdsl_grid_header *h,
     if (order > VDSL_MAX_INTERP_ORDER)
         order = VDSL_MAX_INTERP_ORDER;
     n2 = 2 * order;
-    ux = vdsl_grid_sane(cx - (vdsl_real)0.5);
-    uy = vdsl_grid_sane(cy - (vdsl_real)0.5);
-    uz = vdsl_grid_sane(cz - (vdsl_real)0.5);
+    ux = vdsl_grid_sane(cx - (vdsl_grid_real)0.5);
+    uy = vdsl_grid_sane(cy - (vdsl_grid_real)0.5);
+    uz = vdsl_grid_sane(cz - (vdsl_grid_real)0.5);
     fx = VDSL_FLOOR(ux); fy = VDSL_FLOOR(uy); fz = VDSL_FLOOR(uz);
     vdsl_lagrange_weights(order, ux - fx, wx);
     vdsl_lagrange_weights(order, uy - fy, wy);
@@ -419,10 +419,10 @@ VDSL_INLINE void vdsl_grid_sample_cell(const VDSL_GLOBAL vdsl_grid_header *h,
         out[c] = 0;
     for (d = 0; d < n2; d++) {
         for (b = 0; b < n2; b++) {
-            const vdsl_real wyz = wy[b] * wz[d];
+            const vdsl_grid_real wyz = wy[b] * wz[d];
             for (a = 0; a < n2; a++) {
                 const int64_t o = vdsl_grid_value_offset_b(h, index, i + a, j + b, k + d, boundary);
-                const vdsl_real w = wx[a] * wyz;
+                const vdsl_grid_real w = wx[a] * wyz;
                 for (c = 0; c < h->channels; c++)
                     out[c] = VDSL_FMA(w, o < 0 ? h->background[c] : data[o + c], out[c]);
             }
@@ -433,11 +433,11 @@ VDSL_INLINE void vdsl_grid_sample_cell(const VDSL_GLOBAL vdsl_grid_header *h,
 /* Order-N interpolation at world (x,y,z); writes `channels` values. */
 VDSL_INLINE void vdsl_grid_sample(const VDSL_GLOBAL vdsl_grid_header *h,
                                   const VDSL_GLOBAL int32_t *index,
-                                  const VDSL_GLOBAL vdsl_real *data,
-                                  vdsl_real x, vdsl_real y, vdsl_real z,
-                                  int order, int boundary, vdsl_real *out)
+                                  const VDSL_GLOBAL vdsl_grid_real *data,
+                                  vdsl_grid_real x, vdsl_grid_real y, vdsl_grid_real z,
+                                  int order, int boundary, vdsl_grid_real *out)
 {
-    vdsl_real c[3];
+    vdsl_grid_real c[3];
     vdsl_grid_world_to_cell(h, x, y, z, c);
     vdsl_grid_sample_cell(h, index, data, c[0], c[1], c[2], order, boundary, out);
 }
@@ -448,10 +448,10 @@ VDSL_INLINE void vdsl_grid_sample(const VDSL_GLOBAL vdsl_grid_header *h,
  * multiply it by the mapping's Jacobian. */
 VDSL_INLINE void vdsl_grid_gradient_cell(const VDSL_GLOBAL vdsl_grid_header *h,
                                          const VDSL_GLOBAL int32_t *index,
-                                         const VDSL_GLOBAL vdsl_real *data, const vdsl_real *c0,
-                                         int fd_order, int order, int boundary, vdsl_real *out)
+                                         const VDSL_GLOBAL vdsl_grid_real *data, const vdsl_grid_real *c0,
+                                         int fd_order, int order, int boundary, vdsl_grid_real *out)
 {
-    vdsl_real cp[3], cm[3], fp[VDSL_MAX_CHANNELS], fm[VDSL_MAX_CHANNELS], acc[VDSL_MAX_CHANNELS];
+    vdsl_grid_real cp[3], cm[3], fp[VDSL_MAX_CHANNELS], fm[VDSL_MAX_CHANNELS], acc[VDSL_MAX_CHANNELS];
     int axis, n, c, base;
     if (fd_order < 1)
         fd_order = 1;
@@ -462,11 +462,11 @@ VDSL_INLINE void vdsl_grid_gradient_cell(const VDSL_GLOBAL vdsl_grid_header *h,
         for (c = 0; c < h->channels; c++)
             acc[c] = 0;
         for (n = 1; n <= fd_order; n++) {
-            const vdsl_real alpha = vdsl_fd_table[base + n - 1];
+            const vdsl_grid_real alpha = vdsl_fd_table[base + n - 1];
             cp[0] = c0[0]; cp[1] = c0[1]; cp[2] = c0[2];
             cm[0] = c0[0]; cm[1] = c0[1]; cm[2] = c0[2];
-            cp[axis] += (vdsl_real)n;
-            cm[axis] -= (vdsl_real)n;
+            cp[axis] += (vdsl_grid_real)n;
+            cm[axis] -= (vdsl_grid_real)n;
             vdsl_grid_sample_cell(h, index, data, cp[0], cp[1], cp[2], order, boundary, fp);
             vdsl_grid_sample_cell(h, index, data, cm[0], cm[1], cm[2], order, boundary, fm);
             for (c = 0; c < h->channels; c++)
@@ -481,11 +481,11 @@ VDSL_INLINE void vdsl_grid_gradient_cell(const VDSL_GLOBAL vdsl_grid_header *h,
  * interpolant, at world (x,y,z). out[axis*channels + c] = d(channel c)/d(axis). */
 VDSL_INLINE void vdsl_grid_gradient(const VDSL_GLOBAL vdsl_grid_header *h,
                                     const VDSL_GLOBAL int32_t *index,
-                                    const VDSL_GLOBAL vdsl_real *data,
-                                    vdsl_real x, vdsl_real y, vdsl_real z,
-                                    int fd_order, int order, int boundary, vdsl_real *out)
+                                    const VDSL_GLOBAL vdsl_grid_real *data,
+                                    vdsl_grid_real x, vdsl_grid_real y, vdsl_grid_real z,
+                                    int fd_order, int order, int boundary, vdsl_grid_real *out)
 {
-    vdsl_real c0[3];
+    vdsl_grid_real c0[3];
     int axis, c;
     vdsl_grid_world_to_cell(h, x, y, z, c0);
     vdsl_grid_gradient_cell(h, index, data, c0, fd_order, order, boundary, out);
@@ -501,43 +501,43 @@ VDSL_INLINE void vdsl_grid_gradient(const VDSL_GLOBAL vdsl_grid_header *h,
  * eye = x_C, n = n_C (view), u = u_C = v_C x n_C (horizontal), v = v_C (up), all unit;
  * tan_half_fov = tan(f_C/2), aspect = a_C, depth is distance from the eye (eq. 4.4). */
 typedef struct vdsl_frustum {
-    vdsl_real eye[3], n[3], u[3], v[3];
-    vdsl_real tan_half_fov, inv_tan_half_fov, aspect, dnear;
-    vdsl_real dfar, inv_depth, pad0, pad1;
-    vdsl_real res[3], pad2;
+    vdsl_grid_real eye[3], n[3], u[3], v[3];
+    vdsl_grid_real tan_half_fov, inv_tan_half_fov, aspect, dnear;
+    vdsl_grid_real dfar, inv_depth, pad0, pad1;
+    vdsl_grid_real res[3], pad2;
 } vdsl_frustum;
 
 /* World -> cell coordinates (eqs. 3.31, 3.32, 4.3, 4.4, 4.5). Points must be in front of the
  * camera (n . (x - eye) > 0). */
 VDSL_INLINE void vdsl_frustum_world_to_cell(const VDSL_GLOBAL vdsl_frustum *f,
-                                            vdsl_real x, vdsl_real y, vdsl_real z, vdsl_real *out)
+                                            vdsl_grid_real x, vdsl_grid_real y, vdsl_grid_real z, vdsl_grid_real *out)
 {
-    const vdsl_real dx = x - f->eye[0], dy = y - f->eye[1], dz = z - f->eye[2];
-    const vdsl_real s = VDSL_FMA(f->n[0], dx, VDSL_FMA(f->n[1], dy, f->n[2] * dz));
-    const vdsl_real inv_s = (vdsl_real)1 / s;
-    const vdsl_real qx = dx * inv_s - f->n[0], qy = dy * inv_s - f->n[1], qz = dz * inv_s - f->n[2];
-    const vdsl_real u = VDSL_FMA(qx, f->u[0], VDSL_FMA(qy, f->u[1], qz * f->u[2]));
-    const vdsl_real v = VDSL_FMA(qx, f->v[0], VDSL_FMA(qy, f->v[1], qz * f->v[2]));
-    const vdsl_real dist = VDSL_SQRT(VDSL_FMA(dx, dx, VDSL_FMA(dy, dy, dz * dz)));
-    const vdsl_real one_half = (vdsl_real)0.5;
-    out[0] = one_half * VDSL_FMA(u, f->inv_tan_half_fov, (vdsl_real)1) * f->res[0];
-    out[1] = one_half * VDSL_FMA(v * f->aspect, f->inv_tan_half_fov, (vdsl_real)1) * f->res[1];
+    const vdsl_grid_real dx = x - f->eye[0], dy = y - f->eye[1], dz = z - f->eye[2];
+    const vdsl_grid_real s = VDSL_FMA(f->n[0], dx, VDSL_FMA(f->n[1], dy, f->n[2] * dz));
+    const vdsl_grid_real inv_s = (vdsl_grid_real)1 / s;
+    const vdsl_grid_real qx = dx * inv_s - f->n[0], qy = dy * inv_s - f->n[1], qz = dz * inv_s - f->n[2];
+    const vdsl_grid_real u = VDSL_FMA(qx, f->u[0], VDSL_FMA(qy, f->u[1], qz * f->u[2]));
+    const vdsl_grid_real v = VDSL_FMA(qx, f->v[0], VDSL_FMA(qy, f->v[1], qz * f->v[2]));
+    const vdsl_grid_real dist = VDSL_SQRT(VDSL_FMA(dx, dx, VDSL_FMA(dy, dy, dz * dz)));
+    const vdsl_grid_real one_half = (vdsl_grid_real)0.5;
+    out[0] = one_half * VDSL_FMA(u, f->inv_tan_half_fov, (vdsl_grid_real)1) * f->res[0];
+    out[1] = one_half * VDSL_FMA(v * f->aspect, f->inv_tan_half_fov, (vdsl_grid_real)1) * f->res[1];
     out[2] = (dist - f->dnear) * f->inv_depth * f->res[2];
 }
 
 /* Cell coordinates -> world (eq. 4.6). */
 VDSL_INLINE void vdsl_frustum_cell_to_world(const VDSL_GLOBAL vdsl_frustum *f,
-                                            vdsl_real ci, vdsl_real cj, vdsl_real ck,
-                                            vdsl_real *out)
+                                            vdsl_grid_real ci, vdsl_grid_real cj, vdsl_grid_real ck,
+                                            vdsl_grid_real *out)
 {
-    const vdsl_real two = (vdsl_real)2, one = (vdsl_real)1;
-    const vdsl_real u = (two * (ci / f->res[0]) - one) * f->tan_half_fov;
-    const vdsl_real v = (two * (cj / f->res[1]) - one) * f->tan_half_fov / f->aspect;
-    const vdsl_real Z = VDSL_FMA(ck / f->res[2], f->dfar - f->dnear, f->dnear);
-    const vdsl_real px = VDSL_FMA(u, f->u[0], VDSL_FMA(v, f->v[0], f->n[0]));
-    const vdsl_real py = VDSL_FMA(u, f->u[1], VDSL_FMA(v, f->v[1], f->n[1]));
-    const vdsl_real pz = VDSL_FMA(u, f->u[2], VDSL_FMA(v, f->v[2], f->n[2]));
-    const vdsl_real s = Z / VDSL_SQRT(VDSL_FMA(px, px, VDSL_FMA(py, py, pz * pz)));
+    const vdsl_grid_real two = (vdsl_grid_real)2, one = (vdsl_grid_real)1;
+    const vdsl_grid_real u = (two * (ci / f->res[0]) - one) * f->tan_half_fov;
+    const vdsl_grid_real v = (two * (cj / f->res[1]) - one) * f->tan_half_fov / f->aspect;
+    const vdsl_grid_real Z = VDSL_FMA(ck / f->res[2], f->dfar - f->dnear, f->dnear);
+    const vdsl_grid_real px = VDSL_FMA(u, f->u[0], VDSL_FMA(v, f->v[0], f->n[0]));
+    const vdsl_grid_real py = VDSL_FMA(u, f->u[1], VDSL_FMA(v, f->v[1], f->n[1]));
+    const vdsl_grid_real pz = VDSL_FMA(u, f->u[2], VDSL_FMA(v, f->v[2], f->n[2]));
+    const vdsl_grid_real s = Z / VDSL_SQRT(VDSL_FMA(px, px, VDSL_FMA(py, py, pz * pz)));
     out[0] = VDSL_FMA(px, s, f->eye[0]);
     out[1] = VDSL_FMA(py, s, f->eye[1]);
     out[2] = VDSL_FMA(pz, s, f->eye[2]);
@@ -548,15 +548,15 @@ VDSL_INLINE void vdsl_frustum_cell_to_world(const VDSL_GLOBAL vdsl_frustum *f,
 VDSL_INLINE void vdsl_frustum_sample(const VDSL_GLOBAL vdsl_frustum *f,
                                      const VDSL_GLOBAL vdsl_grid_header *h,
                                      const VDSL_GLOBAL int32_t *index,
-                                     const VDSL_GLOBAL vdsl_real *data,
-                                     vdsl_real x, vdsl_real y, vdsl_real z,
-                                     int order, int boundary, vdsl_real *out)
+                                     const VDSL_GLOBAL vdsl_grid_real *data,
+                                     vdsl_grid_real x, vdsl_grid_real y, vdsl_grid_real z,
+                                     int order, int boundary, vdsl_grid_real *out)
 {
-    vdsl_real c[3];
-    const vdsl_real s = VDSL_FMA(f->n[0], x - f->eye[0],
+    vdsl_grid_real c[3];
+    const vdsl_grid_real s = VDSL_FMA(f->n[0], x - f->eye[0],
                                  VDSL_FMA(f->n[1], y - f->eye[1], f->n[2] * (z - f->eye[2])));
     if (!(s > 0)) {
-        c[0] = c[1] = c[2] = (vdsl_real)-1e30;
+        c[0] = c[1] = c[2] = (vdsl_grid_real)-1e30;
     } else {
         vdsl_frustum_world_to_cell(f, x, y, z, c);
     }
@@ -569,25 +569,25 @@ VDSL_INLINE void vdsl_frustum_sample(const VDSL_GLOBAL vdsl_frustum *f,
  * dc_x/dx = N_x/(2 tan) du/dx, dc_y/dx = N_y a/(2 tan) dv/dx, dc_z/dx = N_z/(far - near) d/|d|.
  * Returns 0 (J zeroed) behind the camera (s <= 0), where samples are constant. */
 VDSL_INLINE int vdsl_frustum_jacobian(const VDSL_GLOBAL vdsl_frustum *f,
-                                      vdsl_real x, vdsl_real y, vdsl_real z, vdsl_real *J)
+                                      vdsl_grid_real x, vdsl_grid_real y, vdsl_grid_real z, vdsl_grid_real *J)
 {
-    const vdsl_real dx = x - f->eye[0], dy = y - f->eye[1], dz = z - f->eye[2];
-    const vdsl_real s = VDSL_FMA(f->n[0], dx, VDSL_FMA(f->n[1], dy, f->n[2] * dz));
-    vdsl_real inv_s, u, v, inv_dist, ku, kv, kz;
+    const vdsl_grid_real dx = x - f->eye[0], dy = y - f->eye[1], dz = z - f->eye[2];
+    const vdsl_grid_real s = VDSL_FMA(f->n[0], dx, VDSL_FMA(f->n[1], dy, f->n[2] * dz));
+    vdsl_grid_real inv_s, u, v, inv_dist, ku, kv, kz;
     int d;
     /* s below 1e-30 (the eye's plane, to float precision) counts as behind the camera: there
        1/s overflows and u * n[d] becomes inf * 0 = NaN (a review counterexample, s = 1e-38) */
-    if (!(s > (vdsl_real)1e-30)) {
+    if (!(s > (vdsl_grid_real)1e-30)) {
         for (d = 0; d < 9; d++)
             J[d] = 0;
         return 0;
     }
-    inv_s = (vdsl_real)1 / s;
+    inv_s = (vdsl_grid_real)1 / s;
     u = VDSL_FMA(dx, f->u[0], VDSL_FMA(dy, f->u[1], dz * f->u[2])) * inv_s;
     v = VDSL_FMA(dx, f->v[0], VDSL_FMA(dy, f->v[1], dz * f->v[2])) * inv_s;
-    inv_dist = (vdsl_real)1 / VDSL_SQRT(VDSL_FMA(dx, dx, VDSL_FMA(dy, dy, dz * dz)));
-    ku = (vdsl_real)0.5 * f->res[0] * f->inv_tan_half_fov * inv_s;
-    kv = (vdsl_real)0.5 * f->res[1] * f->aspect * f->inv_tan_half_fov * inv_s;
+    inv_dist = (vdsl_grid_real)1 / VDSL_SQRT(VDSL_FMA(dx, dx, VDSL_FMA(dy, dy, dz * dz)));
+    ku = (vdsl_grid_real)0.5 * f->res[0] * f->inv_tan_half_fov * inv_s;
+    kv = (vdsl_grid_real)0.5 * f->res[1] * f->aspect * f->inv_tan_half_fov * inv_s;
     kz = f->res[2] * f->inv_depth * inv_dist;
     for (d = 0; d < 3; d++) {
         J[d] = ku * (f->u[d] - u * f->n[d]);
@@ -605,21 +605,21 @@ VDSL_INLINE int vdsl_frustum_jacobian(const VDSL_GLOBAL vdsl_frustum *f,
  * of the mapping (vdsl_frustum_jacobian). out[axis*channels + c]. Zero behind the camera. The
  * Jacobian entries and the products are capped at +-1e30 so that points at the eye's plane
  * (J ~ 1/s) give large finite values, never Inf or 0*Inf = NaN. */
-#define VDSL_FRUSTUM_GRAD_CAP ((vdsl_real)1e30)
-VDSL_INLINE vdsl_real vdsl_frustum_cap(vdsl_real v)
+#define VDSL_FRUSTUM_GRAD_CAP ((vdsl_grid_real)1e30)
+VDSL_INLINE vdsl_grid_real vdsl_frustum_cap(vdsl_grid_real v)
 {
     /* NaN (inf * 0 where 1/s or 1/dist overflowed near the eye) reads 0 */
     return v > VDSL_FRUSTUM_GRAD_CAP ? VDSL_FRUSTUM_GRAD_CAP
-         : (v < -VDSL_FRUSTUM_GRAD_CAP ? -VDSL_FRUSTUM_GRAD_CAP : (v == v ? v : (vdsl_real)0));
+         : (v < -VDSL_FRUSTUM_GRAD_CAP ? -VDSL_FRUSTUM_GRAD_CAP : (v == v ? v : (vdsl_grid_real)0));
 }
 VDSL_INLINE void vdsl_frustum_gradient(const VDSL_GLOBAL vdsl_frustum *f,
                                        const VDSL_GLOBAL vdsl_grid_header *h,
                                        const VDSL_GLOBAL int32_t *index,
-                                       const VDSL_GLOBAL vdsl_real *data,
-                                       vdsl_real x, vdsl_real y, vdsl_real z,
-                                       int fd_order, int order, int boundary, vdsl_real *out)
+                                       const VDSL_GLOBAL vdsl_grid_real *data,
+                                       vdsl_grid_real x, vdsl_grid_real y, vdsl_grid_real z,
+                                       int fd_order, int order, int boundary, vdsl_grid_real *out)
 {
-    vdsl_real J[9], c0[3], gc[3 * VDSL_MAX_CHANNELS];
+    vdsl_grid_real J[9], c0[3], gc[3 * VDSL_MAX_CHANNELS];
     int d, a, c;
     if (!vdsl_frustum_jacobian(f, x, y, z, J)) {
         for (d = 0; d < 3 * h->channels; d++)
@@ -632,7 +632,7 @@ VDSL_INLINE void vdsl_frustum_gradient(const VDSL_GLOBAL vdsl_frustum *f,
     vdsl_grid_gradient_cell(h, index, data, c0, fd_order, order, boundary, gc);
     for (d = 0; d < 3; d++)
         for (c = 0; c < h->channels; c++) {
-            vdsl_real acc = 0;
+            vdsl_grid_real acc = 0;
             for (a = 0; a < 3; a++)
                 acc += vdsl_frustum_cap(gc[a * h->channels + c] * J[3 * a + d]);
             out[d * h->channels + c] = acc;

@@ -2,14 +2,18 @@
  *
  * ONE source, compiled as C99 (host, shared library loaded through ctypes) and as OpenCL C
  * (kernels/march.cl), through the macros of vdsl_platform.h.  The marcher itself lives in
- * march.c; it is compiled together with a generated "scene prelude".  The full discussion
- * (equations, corrections to the seed, DSM design) is docs/marcher.md.
+ * march.c, the deep shadow maps in dsm.c (dsm.h: their part of this interface); they are
+ * compiled together with a generated "scene prelude".  The codes and sizes Python shares
+ * (VDSL_SHADOW_*, VDSL_PHASE_*, VDSL_TRANSMITTANCE_*, VDSL_MAX_*) are in march_codes.h,
+ * generated from vdsl/runtime/abi.py.  The full discussion (equations, corrections to the
+ * seed, DSM design) is docs/marcher.md.
  *
  * ------------------------------------------------------------------------------------------
  * 1. Translation unit layout
  * ------------------------------------------------------------------------------------------
- *   C:       <prelude>  #include "march.c"          (vdsl/runtime/march.py appends the include)
+ *   C:       <prelude>  #include "march.c"          (vdsl/runtime/abi.py appends the include)
  *   OpenCL:  <prelude>  #include "march.cl"         (march.cl includes march.c, then the kernels)
+ * march.c includes dsm.c.
  * The include path is runtime_c/ (and kernels/ for OpenCL); the Python driver inlines the
  * includes for OpenCL.  The same prelude text serves both targets.
  *
@@ -21,8 +25,10 @@
  *       #define VDSL_HAS_EMISSION         0|1 (vdsl_scene_emission is called only if 1)
  *       #define VDSL_HAS_SCATTER          0|1 (vdsl_scene_color + lights, only if 1; default
  *                                              VDSL_NUM_LIGHTS > 0)
- *       #define VDSL_PHASE                0 isotropic | 1 Henyey-Greenstein | 2 Fournier-Forand
- *       #define VDSL_TRANSMITTANCE        0 constant (3.25) | 1 linear (3.26) | 2 sampled (3.27-28)
+ *       #define VDSL_PHASE                VDSL_PHASE_ISOTROPIC 0 | VDSL_PHASE_HG 1 (Henyey-
+ *                                         Greenstein) | VDSL_PHASE_FF 2 (Fournier-Forand)
+ *       #define VDSL_TRANSMITTANCE        VDSL_TRANSMITTANCE_CONSTANT 0 (3.25) | _LINEAR 1 (3.26)
+ *                                         | _SAMPLED 2 (3.27-28)
  *       #define VDSL_TRANSMITTANCE_SAMPLES N  (for mode 2; default 4)
  *       #define VDSL_JITTER               0|1
  *       #define VDSL_LIGHT_SHADOW(i)      expression giving light i's shadow method:
@@ -35,7 +41,8 @@
  *                                         must be a global pointer type in OpenCL.
  *       #define VDSL_HAS_INTERVAL_HOOK 1  optional empty-space hook, see (c).
  *   (b) #include "march.h"   (optional; march.c includes it anyway.  Include it first if the
- *                             scene functions need VDSL_REAL's default or the constants.)
+ *                             scene functions need VDSL_REAL's default, vdsl_real or the
+ *                             constants.)
  *   (c) the scene functions (VDSL_INLINE = static inline):
  *       VDSL_INLINE VDSL_REAL vdsl_scene_density(VDSL_SCENE_DATA_T scene, int v,
  *                                                VDSL_REAL x, VDSL_REAL y, VDSL_REAL z);
@@ -65,25 +72,34 @@
  *    sizeof(vdsl_render_params) (checked by vdsl_check_params / the Python driver).
  *    Fields marked "derived" are filled by vdsl_prepare_params() (host C, double precision).
  *
- * 3. Entry points (C): see the prototypes at the end of this header.  OpenCL: kernels
- *    vdsl_render_kernel, vdsl_dsm_advance_kernel and vdsl_dsm_resample_kernel in
+ * 3. Entry points (C): see the prototypes at the end of this header and of dsm.h.  OpenCL:
+ *    kernels vdsl_render_kernel, vdsl_dsm_advance_kernel and vdsl_dsm_resample_kernel in
  *    kernels/march.cl.
  *
- * 4. Deep shadow maps (seed 3.3, eqs. 3.29-3.30): per DSM light, integrated density on a
- *    block-sparse vertex grid (dsm_* fields), built once before the primary march by rays
- *    from the light, one set per cube face around it (vdsl_dsm_face), marched plane by plane
- *    through the grid's vertex planes with their running integrals resampled bilinearly into
- *    each plane's vertices: O(texels x planes), not O(vertices x march length).
+ * 4. Deep shadow maps (seed 3.3, eqs. 3.29-3.30; dsm.h, dsm.c): per DSM light, integrated
+ *    density on a block-sparse vertex grid (dsm_* fields), built once before the primary march
+ *    by rays from the light, one set per cube face around it (vdsl_dsm_face), marched plane by
+ *    plane through the grid's vertex planes with their running integrals resampled bilinearly
+ *    into each plane's vertices: O(texels x planes), not O(vertices x march length).
  * ------------------------------------------------------------------------------------------
  */
 #ifndef VDSL_MARCH_H
 #define VDSL_MARCH_H
 
 #include "vdsl_platform.h"
+#include "march_codes.h"
 
+#if defined(VDSL_OPENCL) && defined(cl_khr_fp64)
+#pragma OPENCL EXTENSION cl_khr_fp64 : enable   /* VDSL_REAL double; march.c's vdsl_preal */
+#endif
 #ifndef VDSL_REAL
 #define VDSL_REAL float
 #endif
+/* The one meaning of vdsl_real: the scene's arithmetic, the marcher's and the generated fields'
+   alike (their code typedefs the same type: one precision per scene, vdsl/scene/prelude.py).
+   Grid payloads are vdsl_grid_real (grid_lookup.h), the phase functions' and DSM geometry's
+   double-where-available vdsl_preal (march.c). */
+typedef VDSL_REAL vdsl_real;
 #ifndef VDSL_NUM_VOLUMES
 #define VDSL_NUM_VOLUMES 1
 #endif
@@ -112,21 +128,9 @@
 #define VDSL_SCENE_DATA_T VDSL_GLOBAL const float *
 #endif
 
-#define VDSL_SHADOW_NONE 0
-#define VDSL_SHADOW_MARCH 1
-#define VDSL_SHADOW_DSM 2
 #ifndef VDSL_LIGHT_SHADOW
 #define VDSL_LIGHT_SHADOW(i) (p->light_shadow[(i)])
 #endif
-
-#define VDSL_MAX_LIGHTS 16
-#define VDSL_MAX_VOLUMES 16
-#define VDSL_PARAMS_MAGIC 0x7644534du /* "vDSM" */
-
-/* Phase-function switch values (VDSL_PHASE and params.phase). */
-#define VDSL_PHASE_ISOTROPIC 0
-#define VDSL_PHASE_HG 1
-#define VDSL_PHASE_FF 2
 
 typedef struct vdsl_render_params {
     uint32_t magic;          /* VDSL_PARAMS_MAGIC */
@@ -181,32 +185,14 @@ typedef struct vdsl_render_params {
     int32_t pad[3];
 } vdsl_render_params;
 
-/* Statistics of one call (C).  OpenCL uses an int buffer: [nan_count, have_first, x, y, z
-   (float bits), nonfinite_count, 0, 0]. */
+/* Statistics of one call (C).  OpenCL uses an int buffer of VDSL_CL_STATS_WORDS, slots
+   VDSL_CL_STAT_*: [nan_count, have_first, x, y, z (float bits), nonfinite_count, 0, 0]. */
 typedef struct vdsl_render_stats {
     int64_t nan_count;       /* density evaluations that returned NaN (read as 0) */
     int64_t nonfinite_count; /* colour values / outputs that were NaN or Inf (replaced by 0) */
     int64_t samples;         /* density samples taken (primary + secondary) */
     float first_nan[4];      /* location of the first NaN density seen (xyz), w = 1 if set */
 } vdsl_render_stats;
-
-#define VDSL_DSM_LOG2B 3                   /* DSM blocks: 8^3 vertices */
-#define VDSL_DSM_B (1 << VDSL_DSM_LOG2B)
-
-/* One cube face of a light's DSM build (vdsl_dsm_faces fills them on the host): the
-   vertices x whose offset d = x - L has dominant axis `axis` (ties: lowest axis) with
-   sign(d_axis) = sign, id = 2*axis + (sign > 0).  Rays from L through the texels
-   (u, v) = (u0 + i du, v0 + j dv), 0 <= i < nu, 0 <= j < nv, i.e. along
-   sign*e_axis + u*e_b + v*e_c (b = axis_b < c = axis_c the other axes), cross the vertex
-   planes k = k_first + q*sign, 0 <= q < nplanes (nearest the light first; k_last the
-   farthest).  Flat POD of 4-byte fields, identical in C and OpenCL C. */
-typedef struct vdsl_dsm_face {
-    int32_t light, id, axis, sign, axis_b, axis_c;
-    int32_t nu, nv;
-    int32_t k_first, k_last, nplanes;
-    float u0, du, v0, dv;
-    int32_t pad;
-} vdsl_dsm_face;
 
 #ifndef VDSL_OPENCL
 /* Fill the derived fields; call after setting the inputs, before rendering. */
@@ -223,26 +209,8 @@ int32_t vdsl_check_params(const vdsl_render_params *p);
 void vdsl_render_rows_ex(const vdsl_render_params *p, const void *scene, const float *dsm,
                          int32_t y0, int32_t y1, float *rgba, vdsl_render_stats *stats);
 void vdsl_render_rows(const vdsl_render_params *p, int32_t y0, int32_t y1, float *rgba);
-/* The DSM build (docs/marcher.md section 7): vdsl_dsm_faces fills out[0..n) (n <= 6
-   returned) with the faces of light l; vdsl_dsm_build_face marches the rays of texel rows
-   [j0, j1] of one face (cell rows [j0, j1)) and writes the vertices of those cells into the
-   allocated blocks of `store` (index set up, data zeroed by the caller).  Thread-safe for
-   disjoint row ranges; cost O(texels x planes) per face.  0 on success. */
-int32_t vdsl_dsm_faces(const vdsl_render_params *p, int32_t l, vdsl_dsm_face *out);
-int32_t vdsl_dsm_build_face(const vdsl_render_params *p, const void *scene,
-                            const vdsl_dsm_face *f, int32_t j0, int32_t j1, float *store,
-                            vdsl_render_stats *stats);
-void vdsl_test_dsm_lookup(const vdsl_render_params *p, const float *store, int32_t l,
-                          int64_t n, const float *pts, float *out);
-void vdsl_test_shadow_integral(const vdsl_render_params *p, const void *scene, int32_t l,
-                               int64_t n, const float *pts, float *out);
-/* Test helpers (used by tests/runtime): */
-int32_t vdsl_test_ray_box(const float lo[3], const float hi[3], const float o[3],
-                          const float d[3], float t[2]);
-int32_t vdsl_test_segments(const vdsl_render_params *p, const float o[3], const float d[3],
-                           float t_lo, float t_hi, float *out, int32_t max_segments);
-void vdsl_test_phase(const vdsl_render_params *p, const double *cos_theta, double *out, int32_t n);
-void vdsl_test_camera_ray(const vdsl_render_params *p, float px, float py, float out_dir[3]);
 #endif
+
+#include "dsm.h"
 
 #endif

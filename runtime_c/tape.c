@@ -19,7 +19,11 @@
 #define ALIGNED(p) (p)
 #endif
 
-static int is_rr(uint32_t op) { return op >= VDSL_OP_ADD && op <= VDSL_OP_MAX; }
+/* register-register binaries (operand b is a slot): 1 */
+#define RR_ENTRY(OP) [OP] = 1,
+static const uint8_t RR[VDSL_OP_COUNT] = {VDSL_TAPE_RR_OPS(RR_ENTRY)};
+#undef RR_ENTRY
+static int is_rr(uint32_t op) { return op < VDSL_OP_COUNT && RR[op]; }
 
 static void *aligned_alloc64(size_t bytes) {
     void *p = NULL;
@@ -221,16 +225,27 @@ static void iv_abs(ivk *restrict o, const ivk *restrict a) {
         PUT;
     }
 }
+/* The primitive table's monotone(lo, hi) rules (tape_ops.h): f non-decreasing on the whole
+ * line with values in [lo, hi], so [f(la), f(ha)] widened by two ulps and clipped to [lo, hi]
+ * holds every float32 value; the whole line (a possible NaN) stays the whole line. */
+#define MONOTONE(OP, EXPR, LO, HI) \
+    static float f_##OP(float x) { return EXPR; } \
+    static void iv_##OP(ivk *restrict o, const ivk *restrict a) { \
+        LANES { \
+            const float la = a->lo[k], ha = a->hi[k]; \
+            float L = fmax2(down2(f_##OP(la)), LO), H = fmin2(up2(f_##OP(ha)), HI); \
+            if (la == -INFINITY && ha == INFINITY) { L = -INFINITY; H = INFINITY; } \
+            PUT; \
+        } \
+    }
+VDSL_TAPE_MONOTONE_OPS(MONOTONE)
+#undef MONOTONE
+
 static void iv_unary_slow(uint32_t op, ivk *restrict o, const ivk *restrict a) {
     for (int k = 0; k < K; k++) {
         const float la = a->lo[k], ha = a->hi[k];
         float L, H;
         switch (op) {
-        case VDSL_OP_EXP:
-            L = down2(expf(la)); H = up2(expf(ha));
-            if (L < 0) L = 0;
-            if (la == -INFINITY && ha == INFINITY) L = -INFINITY;
-            break;
         case VDSL_OP_LOG:
             if (la < 0) { L = -INFINITY; H = INFINITY; break; }
             L = la == 0 ? -INFINITY : down2(logf(la));
@@ -280,6 +295,9 @@ static void interval_eval(const vdsl_tape_ins *ins, int32_t n, ivk *v, uint32_t 
         case VDSL_OP_SQUARE: iv_square(o, a); break;
         case VDSL_OP_SQRT: iv_sqrt(o, a); break;
         case VDSL_OP_ABS: iv_abs(o, a); break;
+#define MONOTONE(OP, EXPR, LO, HI) case OP: iv_##OP(o, a); break;
+        VDSL_TAPE_MONOTONE_OPS(MONOTONE)
+#undef MONOTONE
         default: iv_unary_slow(I.op, o, a); break;
         }
     }
@@ -289,9 +307,6 @@ static void interval_eval(const vdsl_tape_ins *ins, int32_t n, ivk *v, uint32_t 
 
 static const uint32_t MINMAX_MASK[VDSL_OP_COUNT] = {
     [VDSL_OP_MIN] = 3, [VDSL_OP_MAX] = 3, [VDSL_OP_MINI] = 3, [VDSL_OP_MAXI] = 3};
-static const uint8_t RR[VDSL_OP_COUNT] = {
-    [VDSL_OP_ADD] = 1, [VDSL_OP_SUB] = 1, [VDSL_OP_MUL] = 1, [VDSL_OP_DIV] = 1,
-    [VDSL_OP_MIN] = 1, [VDSL_OP_MAX] = 1};
 
 static int is_minmax(uint32_t op) {
     return op == VDSL_OP_MIN || op == VDSL_OP_MAX || op == VDSL_OP_MINI || op == VDSL_OP_MAXI;
@@ -382,11 +397,13 @@ PW1(pw_neg, -x[k])
 PW1(pw_square, x[k] * x[k])
 PW1(pw_sqrt, sqrtf(x[k]))
 PW1(pw_abs, fabsf(x[k]))
-PW1(pw_exp, expf(x[k]))
 PW1(pw_log, logf(x[k]))
 PW1(pw_sin, sinf(x[k]))
 PW1(pw_cos, cosf(x[k]))
 PW1(pw_copy, x[k])
+#define MONOTONE(OP, EXPR, LO, HI) PW1(pw_##OP, f_##OP(x[k]))
+VDSL_TAPE_MONOTONE_OPS(MONOTONE)
+#undef MONOTONE
 static void pw_const(float *restrict o, float c) { PW o[k] = c; }
 
 static void leaf_eval(const vdsl_tape_ins *ins, int32_t n, float *v) {
@@ -416,11 +433,13 @@ static void leaf_eval(const vdsl_tape_ins *ins, int32_t n, float *v) {
         case VDSL_OP_SQUARE: pw_square(o, x); break;
         case VDSL_OP_SQRT: pw_sqrt(o, x); break;
         case VDSL_OP_ABS: pw_abs(o, x); break;
-        case VDSL_OP_EXP: pw_exp(o, x); break;
         case VDSL_OP_LOG: pw_log(o, x); break;
         case VDSL_OP_SIN: pw_sin(o, x); break;
         case VDSL_OP_COS: pw_cos(o, x); break;
         case VDSL_OP_COPY: pw_copy(o, x); break;
+#define MONOTONE(OP, EXPR, LO, HI) case OP: pw_##OP(o, x); break;
+        VDSL_TAPE_MONOTONE_OPS(MONOTONE)
+#undef MONOTONE
         default: pw_const(o, NAN); break;
         }
     }

@@ -30,22 +30,9 @@
 extern "C" {
 #endif
 
-/* Opcodes (keep in sync with vdsl/backends/tiles.py OPCODES). */
-enum {
-    VDSL_OP_CONST = 0,  /* out = imm */
-    VDSL_OP_ADD, VDSL_OP_SUB, VDSL_OP_MUL, VDSL_OP_DIV, VDSL_OP_MIN, VDSL_OP_MAX,
-    VDSL_OP_ADDI,       /* a + imm */
-    VDSL_OP_SUBI,       /* a - imm */
-    VDSL_OP_RSUBI,      /* imm - a */
-    VDSL_OP_MULI,       /* a * imm */
-    VDSL_OP_DIVI,       /* a / imm */
-    VDSL_OP_RDIVI,      /* imm / a */
-    VDSL_OP_MINI, VDSL_OP_MAXI,
-    VDSL_OP_NEG, VDSL_OP_SQUARE, VDSL_OP_SQRT, VDSL_OP_ABS,
-    VDSL_OP_EXP, VDSL_OP_LOG, VDSL_OP_SIN, VDSL_OP_COS,
-    VDSL_OP_COPY,       /* out = a (emitted by simplification) */
-    VDSL_OP_COUNT
-};
+/* Opcodes: VDSL_OP_CONST, VDSL_OP_ADD, ..., VDSL_OP_COUNT, generated from the primitive table
+ * (python -m vdsl.backends.tiles > runtime_c/tape_ops.h). */
+#include "tape_ops.h"
 
 /* One instruction, 16 bytes. `b` is a slot for register-register binaries, else imm is used. */
 typedef struct vdsl_tape_ins {

@@ -17,9 +17,9 @@ static int failures = 0;
 
 static const int KINDS[3] = {VDSL_GRID_DENSE, VDSL_GRID_SPARSE1, VDSL_GRID_SPARSE2};
 
-static vdsl_real poly(vdsl_real x, vdsl_real y, vdsl_real z)
+static vdsl_grid_real poly(vdsl_grid_real x, vdsl_grid_real y, vdsl_grid_real z)
 {
-    return (vdsl_real)(0.5 + 0.25 * x - 0.125 * y + 0.0625 * z + 0.01 * x * y - 0.02 * y * z + 0.001 * x * x * z);
+    return (vdsl_grid_real)(0.5 + 0.25 * x - 0.125 * y + 0.0625 * z + 0.01 * x * y - 0.02 * y * z + 0.001 * x * x * z);
 }
 
 static void test_set_get(void)
@@ -27,7 +27,7 @@ static void test_set_get(void)
     int kk, bs;
     for (bs = 4; bs <= 8; bs *= 2)
         for (kk = 0; kk < 3; kk++) {
-            vdsl_real bg = (vdsl_real)-1.5, v, out;
+            vdsl_grid_real bg = (vdsl_grid_real)-1.5, v, out;
             vdsl_grid *g = vdsl_grid_create(KINDS[kk], 37, 20, 9, 1, bs, 0, &bg, NULL, NULL);
             int64_t i, j, k;
             CHECK(g != NULL);
@@ -38,14 +38,14 @@ static void test_set_get(void)
             for (k = 0; k < 9; k += 2)
                 for (j = 0; j < 20; j += 3)
                     for (i = 0; i < 37; i += 5) {
-                        v = (vdsl_real)(i + 100 * j + 10000 * k);
+                        v = (vdsl_grid_real)(i + 100 * j + 10000 * k);
                         CHECK(vdsl_grid_set(g, i, j, k, &v) == VDSL_OK);
                     }
             for (k = 0; k < 9; k++)
                 for (j = 0; j < 20; j++)
                     for (i = 0; i < 37; i++) {
                         vdsl_grid_get(g, i, j, k, &out);
-                        v = (k % 2 == 0 && j % 3 == 0 && i % 5 == 0) ? (vdsl_real)(i + 100 * j + 10000 * k) : bg;
+                        v = (k % 2 == 0 && j % 3 == 0 && i % 5 == 0) ? (vdsl_grid_real)(i + 100 * j + 10000 * k) : bg;
                         CHECK(out == v);
                         CHECK(vdsl_grid_lookup(&g->h, g->index, g->data, i, j, k) == v);
                     }
@@ -61,7 +61,7 @@ static void test_float4(void)
 {
     int kk;
     for (kk = 0; kk < 3; kk++) {
-        vdsl_real bg[4] = {0.1f, 0.2f, 0.3f, 0.4f}, v[4] = {1, 2, 3, 4}, out[4];
+        vdsl_grid_real bg[4] = {0.1f, 0.2f, 0.3f, 0.4f}, v[4] = {1, 2, 3, 4}, out[4];
         vdsl_grid *g = vdsl_grid_create(KINDS[kk], 16, 16, 16, 4, 4, 0, bg, NULL, NULL);
         CHECK(g != NULL);
         if (!g) continue;
@@ -83,7 +83,7 @@ static void test_huge(void)
     /* the appendix's 2750^3 grid: 2.08e10 voxels, addressed without the dense volume */
     int kk;
     for (kk = 1; kk < 3; kk++) {
-        vdsl_real v = 42, out = 0;
+        vdsl_grid_real v = 42, out = 0;
         vdsl_grid *g = vdsl_grid_create(KINDS[kk], 2750, 2750, 2750, 1, 8, 0, NULL, NULL, NULL);
         CHECK(g != NULL);
         if (!g) continue;
@@ -109,16 +109,16 @@ static void test_interp_same_across_kinds(void)
         for (k = 4; k < 20; k++)
             for (j = 4; j < 20; j++)
                 for (i = 4; i < 20; i++) {
-                    vdsl_real v = poly((vdsl_real)i, (vdsl_real)j, (vdsl_real)k);
+                    vdsl_grid_real v = poly((vdsl_grid_real)i, (vdsl_grid_real)j, (vdsl_grid_real)k);
                     vdsl_grid_set(g[kk], i, j, k, &v);
                 }
     }
     srand(1);
     for (p = 0; p < 500; p++) {
-        vdsl_real x = (vdsl_real)(24.0 * rand() / RAND_MAX), y = (vdsl_real)(24.0 * rand() / RAND_MAX),
-                  z = (vdsl_real)(24.0 * rand() / RAND_MAX);
+        vdsl_grid_real x = (vdsl_grid_real)(24.0 * rand() / RAND_MAX), y = (vdsl_grid_real)(24.0 * rand() / RAND_MAX),
+                  z = (vdsl_grid_real)(24.0 * rand() / RAND_MAX);
         for (ord = 1; ord <= 3; ord++) {
-            vdsl_real a[3], gr[3][3];
+            vdsl_grid_real a[3], gr[3][3];
             for (kk = 0; kk < 3; kk++) {
                 vdsl_grid_sample(&g[kk]->h, g[kk]->index, g[kk]->data, x, y, z, ord, VDSL_BOUNDARY_CLAMP, a + kk);
                 vdsl_grid_gradient(&g[kk]->h, g[kk]->index, g[kk]->data, x, y, z, 2, ord, VDSL_BOUNDARY_BACKGROUND, gr[kk]);
@@ -128,7 +128,7 @@ static void test_interp_same_across_kinds(void)
         }
         /* inside the filled region, order 2 reproduces the (cubic) polynomial */
         if (x > 7 && x < 17 && y > 7 && y < 17 && z > 7 && z < 17) {
-            vdsl_real a;
+            vdsl_grid_real a;
             vdsl_grid_sample(&g[1]->h, g[1]->index, g[1]->data, x, y, z, 2, 0, &a);
             CHECK(fabs((double)a - (double)poly(x - 0.5f, y - 0.5f, z - 0.5f)) < 1e-3);
         }
@@ -138,19 +138,19 @@ static void test_interp_same_across_kinds(void)
 }
 
 /* sphere of radius R at C: f = 1 inside, 0 outside */
-static const vdsl_real SC[3] = {300.5f, 200.25f, 1000.0f};
-static const vdsl_real SR = 20;
+static const vdsl_grid_real SC[3] = {300.5f, 200.25f, 1000.0f};
+static const vdsl_grid_real SR = 20;
 static int64_t evals = 0;
-static void sphere(int64_t n, const vdsl_real *xyz, vdsl_real *out)
+static void sphere(int64_t n, const vdsl_grid_real *xyz, vdsl_grid_real *out)
 {
     int64_t p;
     evals += n;
     for (p = 0; p < n; p++) {
         const double dx = xyz[3 * p] - SC[0], dy = xyz[3 * p + 1] - SC[1], dz = xyz[3 * p + 2] - SC[2];
-        out[p] = (vdsl_real)(dx * dx + dy * dy + dz * dz <= (double)SR * SR ? 1 : 0);
+        out[p] = (vdsl_grid_real)(dx * dx + dy * dy + dz * dz <= (double)SR * SR ? 1 : 0);
     }
 }
-static void sphere_iv(const vdsl_real lo[3], const vdsl_real hi[3], vdsl_real *out)
+static void sphere_iv(const vdsl_grid_real lo[3], const vdsl_grid_real hi[3], vdsl_grid_real *out)
 {
     double dmin = 0, dmax = 0;
     int d;
@@ -161,8 +161,8 @@ static void sphere_iv(const vdsl_real lo[3], const vdsl_real hi[3], vdsl_real *o
         dmin += m * m;
         dmax += M * M;
     }
-    out[0] = (vdsl_real)(dmax <= (double)SR * SR ? 1 : 0);
-    out[1] = (vdsl_real)(dmin <= (double)SR * SR ? 1 : 0);
+    out[0] = (vdsl_grid_real)(dmax <= (double)SR * SR ? 1 : 0);
+    out[1] = (vdsl_grid_real)(dmin <= (double)SR * SR ? 1 : 0);
 }
 
 static void test_stamp_sparse_cost(void)
@@ -170,9 +170,9 @@ static void test_stamp_sparse_cost(void)
     int kk;
     for (kk = 1; kk < 3; kk++) {
         vdsl_grid *g = vdsl_grid_create(KINDS[kk], 4096, 4096, 4096, 1, 8, 0, NULL, NULL, NULL);
-        const vdsl_real lo[3] = {0, 0, 0}, hi[3] = {4096, 4096, 4096};
+        const vdsl_grid_real lo[3] = {0, 0, 0}, hi[3] = {4096, 4096, 4096};
         int64_t ball_blocks;
-        vdsl_real out;
+        vdsl_grid_real out;
         CHECK(g != NULL);
         if (!g) continue;
         evals = 0;
@@ -193,14 +193,14 @@ static void test_stamp_sparse_cost(void)
 static void test_frustum(void)
 {
     vdsl_frustum f;
-    const vdsl_real eye[3] = {1, 2, 3}, view[3] = {0.3f, -0.2f, -1}, up[3] = {0, 1, 0};
+    const vdsl_grid_real eye[3] = {1, 2, 3}, view[3] = {0.3f, -0.2f, -1}, up[3] = {0, 1, 0};
     int p;
     vdsl_frustum_init(&f, eye, view, up, 50, 16.0f / 9.0f, 0.5f, 20, 64, 36, 100);
     for (p = 0; p < 200; p++) {
-        vdsl_real c[3], w[3], c2[3];
-        c[0] = (vdsl_real)(64.0 * rand() / RAND_MAX);
-        c[1] = (vdsl_real)(36.0 * rand() / RAND_MAX);
-        c[2] = (vdsl_real)(100.0 * rand() / RAND_MAX);
+        vdsl_grid_real c[3], w[3], c2[3];
+        c[0] = (vdsl_grid_real)(64.0 * rand() / RAND_MAX);
+        c[1] = (vdsl_grid_real)(36.0 * rand() / RAND_MAX);
+        c[2] = (vdsl_grid_real)(100.0 * rand() / RAND_MAX);
         vdsl_frustum_cell_to_world(&f, c[0], c[1], c[2], w);
         vdsl_frustum_world_to_cell(&f, w[0], w[1], w[2], c2);
         CHECK(fabs((double)c2[0] - c[0]) < 1e-3 && fabs((double)c2[1] - c[1]) < 1e-3 &&
@@ -214,7 +214,7 @@ static void test_per_kind_lookups(void)
 {
     int kk, c;
     for (kk = 0; kk < 3; kk++) {
-        vdsl_real bg[4] = {-1, -2, -3, -4};
+        vdsl_grid_real bg[4] = {-1, -2, -3, -4};
         vdsl_grid *g = vdsl_grid_create(KINDS[kk], 37, 21, 19, 4, 4, 2, bg, NULL, NULL);
         int64_t i, j, k, n = 0;
         CHECK(g != NULL);
@@ -222,7 +222,7 @@ static void test_per_kind_lookups(void)
         for (k = 0; k < 19; k += 3)
             for (j = 0; j < 21; j += 5)
                 for (i = 0; i < 20; i += 2) {
-                    vdsl_real v[4] = {(vdsl_real)i, (vdsl_real)j, (vdsl_real)k, (vdsl_real)(i + j + k)};
+                    vdsl_grid_real v[4] = {(vdsl_grid_real)i, (vdsl_grid_real)j, (vdsl_grid_real)k, (vdsl_grid_real)(i + j + k)};
                     CHECK(vdsl_grid_set(g, i, j, k, v) == VDSL_OK);
                 }
         for (k = -2; k < 21; k++)
@@ -231,10 +231,10 @@ static void test_per_kind_lookups(void)
                     for (c = 0; c < 4; c++) {
                         const int set = i >= 0 && i < 20 && i % 2 == 0 && j >= 0 && j < 21 &&
                                         j % 5 == 0 && k >= 0 && k < 19 && k % 3 == 0;
-                        const vdsl_real want = !set ? bg[c] : (c == 0 ? (vdsl_real)i : c == 1 ? (vdsl_real)j
-                                                               : c == 2 ? (vdsl_real)k : (vdsl_real)(i + j + k));
-                        const vdsl_real gen = vdsl_grid_lookup_c(&g->h, g->index, g->data, i, j, k, c);
-                        const vdsl_real kind = KINDS[kk] == VDSL_GRID_SPARSE2
+                        const vdsl_grid_real want = !set ? bg[c] : (c == 0 ? (vdsl_grid_real)i : c == 1 ? (vdsl_grid_real)j
+                                                               : c == 2 ? (vdsl_grid_real)k : (vdsl_grid_real)(i + j + k));
+                        const vdsl_grid_real gen = vdsl_grid_lookup_c(&g->h, g->index, g->data, i, j, k, c);
+                        const vdsl_grid_real kind = KINDS[kk] == VDSL_GRID_SPARSE2
                                                    ? vdsl_grid_lookup_sparse2_c(&g->h, g->index, g->data, i, j, k, c)
                                                : KINDS[kk] == VDSL_GRID_SPARSE1
                                                    ? vdsl_grid_lookup_sparse1_c(&g->h, g->index, g->data, i, j, k, c)
@@ -259,7 +259,7 @@ static void test_per_kind_lookups(void)
  * untouched, whatever is allocated. */
 static void test_two_level_shared_slots(void)
 {
-    vdsl_real bg = 7, v = 1;
+    vdsl_grid_real bg = 7, v = 1;
     vdsl_grid *g = vdsl_grid_create(VDSL_GRID_SPARSE2, 64, 64, 64, 1, 4, 2, &bg, NULL, NULL);
     int64_t e, i;
     const int64_t T3 = 8, B3 = 64;
@@ -292,6 +292,6 @@ int main(void)
         fprintf(stderr, "%d check(s) failed\n", failures);
         return 1;
     }
-    printf("test_grid: all passed (sizeof(vdsl_real)=%d)\n", (int)sizeof(vdsl_real));
+    printf("test_grid: all passed (sizeof(vdsl_grid_real)=%d)\n", (int)sizeof(vdsl_grid_real));
     return 0;
 }

@@ -20,6 +20,7 @@ VDSL_INLINE void vdsl_scene_emission(VDSL_SCENE_DATA_T scene, int v, VDSL_REAL x
 }
 
 #include "march.c"
+#include "test_hooks.c"   /* vdsl_test_ray_box, vdsl_test_segments */
 
 #include <stdio.h>
 #include <stdlib.h>

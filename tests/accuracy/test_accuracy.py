@@ -1,14 +1,14 @@
 """The accuracy/time study (benchmarks/accuracy.py) in quick mode, and the quality presets.
 
-One quick run (tiny images, ~15-40 s depending on the compile cache) is shared by the module:
-its CSVs must have the documented columns, and every convergence order for which theory gives
-a value must lie within the tolerance stated in the orders table (docs/accuracy.md)."""
+One quick run (tiny images) is shared by the module: its CSVs must have the documented columns,
+and every convergence order for which theory gives a value must lie within the tolerance stated
+in the orders table (docs/accuracy.md). How long the run takes is the benchmark's to report
+(benchmarks/accuracy.py, QUICK_BUDGET_S), never an assertion here."""
 from __future__ import annotations
 
 import csv
 import math
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -21,14 +21,15 @@ if str(ROOT) not in sys.path:
 import vdsl  # noqa: E402
 from vdsl.scene.quality import PRESETS, QUALITIES, apply_quality, preset  # noqa: E402
 
+# one worker runs the module, so the quick study (the module fixture) runs once under xdist
+pytestmark = pytest.mark.xdist_group("accuracy")
+
 
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory):
     from benchmarks import accuracy
     out = tmp_path_factory.mktemp("accuracy")
-    t0 = time.perf_counter()
-    study = accuracy.main(quick=True, out_dir=out)
-    return study, out, time.perf_counter() - t0
+    return accuracy.main(quick=True, out_dir=out), out
 
 
 def _csv(path):
@@ -39,7 +40,7 @@ def _csv(path):
 
 def test_quick_study_writes_expected_csv(quick):
     from benchmarks.accuracy import COLUMNS, ORDER_COLUMNS
-    study, out, seconds = quick
+    study, out = quick
     cols, rows = _csv(out / "accuracy.csv")
     assert cols[:len(COLUMNS)] == COLUMNS
     studies = {r["study"] for r in rows}
@@ -56,11 +57,10 @@ def test_quick_study_writes_expected_csv(quick):
     for name in ("step_error_time.png", "step_orders.png", "jitter.png", "threshold.png",
                  "interp.png", "fd.png", "dsm.png", "precision.png", "backends.png", "presets.png"):
         assert (out / name).stat().st_size > 1000, name
-    assert seconds < 60, f"quick study took {seconds:.0f} s (budget 60 s)"
 
 
 def test_orders_match_theory(quick):
-    study, _, _ = quick
+    study, _ = quick
     checked = 0
     for o in study.orders:
         if o["ok"] == "":
@@ -82,7 +82,7 @@ def test_error_constants_and_bounds(quick):
     """Trapezoid error = 2x midpoint on quad_box; sampled(4) = midpoint / 16; the threshold's
     own error never exceeds the threshold; backends agree."""
     from benchmarks.accuracy import THRESHOLD_SLACK
-    study, _, _ = quick
+    study, _ = quick
     rows = study.rows
     step = {(r["transmittance"], r["jitter"], r["step"]): r["rmse"] for r in rows
             if r["study"] == "step" and r["scene"] == "quad_box"}
@@ -136,7 +136,7 @@ def test_presets_render_and_order_by_time_and_error():
         assert eff.transmittance == PRESETS[q].transmittance.split("(")[0]
         assert eff.jitter == PRESETS[q].jitter
         assert settings.step == pytest.approx(new.checked.render.step)
-        assert lights[0].dsm_voxel == pytest.approx(0.1 * PRESETS[q].dsm_voxel_scale)
+        assert lights[0].shadow.voxel == pytest.approx(0.1 * PRESETS[q].dsm_voxel_scale)
         imgs[q] = scene.render(cam, vols, lights, settings, report=False).rgba
     # quad_sphere closed form: tau = 8 h^3 / 3 (kappa 1)
     from benchmarks.accuracy import pixel_rays

@@ -30,12 +30,16 @@ def all_modules() -> dict[str, Path]:
     return {module_name(p): p for p in PKG.rglob("*.py")}
 
 
-def imports_of(path: Path, modules: dict[str, Path]) -> set[str]:
-    """The vdsl modules `path` imports anywhere in its text (resolved to existing modules)."""
+def imports_of(path: Path, modules) -> set[str]:
     me = module_name(path)
     package = me if path.name == "__init__.py" else me.rpartition(".")[0]
+    return imports_in(path.read_text(), me, package, modules)
+
+
+def imports_in(source: str, me: str, package: str, modules) -> set[str]:
+    """The vdsl modules a module's source imports anywhere (resolved to existing modules)."""
     found = set()
-    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+    for node in ast.walk(ast.parse(source)):
         names = []
         if isinstance(node, ast.Import):
             names = [a.name for a in node.names]
@@ -52,6 +56,18 @@ def imports_of(path: Path, modules: dict[str, Path]) -> set[str]:
             if n and n != me and n.startswith("vdsl"):
                 found.add(n)
     return found
+
+
+def upward(g: dict[str, set[str]]) -> list[str]:
+    bad = []
+    for m, deps in g.items():
+        for d in deps:
+            if d == "vdsl":
+                bad.append(f"{m} imports the package root vdsl")
+            elif layer_of(d) > layer_of(m):
+                here = LAYERS[layer_of(m)] if layer_of(m) < len(LAYERS) else "top"
+                bad.append(f"{m} ({here}) imports {d} ({LAYERS[layer_of(d)]})")
+    return sorted(bad)
 
 
 def layer_of(mod: str) -> int:
@@ -76,15 +92,8 @@ def test_every_module_is_in_a_layer():
 
 
 def test_no_import_points_up():
-    bad = []
-    for m, deps in graph().items():
-        for d in deps:
-            if d == "vdsl":
-                bad.append(f"{m} imports the package root vdsl")
-            elif layer_of(d) > layer_of(m):
-                bad.append(f"{m} ({LAYERS[layer_of(m)] if layer_of(m) < len(LAYERS) else 'top'}) "
-                           f"imports {d} ({LAYERS[layer_of(d)]})")
-    assert not bad, "imports from a lower layer into a higher one:\n" + "\n".join(sorted(bad))
+    bad = upward(graph())
+    assert not bad, "imports from a lower layer into a higher one:\n" + "\n".join(bad)
 
 
 def find_cycles(g: dict[str, set[str]]) -> list[list[str]]:
@@ -134,19 +143,18 @@ def test_no_import_cycles():
     assert not cycles, "modules that import each other: " + "; ".join(" <-> ".join(c) for c in cycles)
 
 
-def test_the_checker_sees_function_local_imports(tmp_path):
-    """The scan reads imports inside functions too (a cycle hidden in a function body counts)."""
-    src = "def f():\n    from vdsl.ir import node\n    import vdsl.lang.ast\n"
-    p = PKG / "ir" / "_probe_never_written.py"
-    mods = {"vdsl.ir.node": None, "vdsl.lang.ast": None, "vdsl.ir._probe_never_written": p}
-    q = tmp_path / "probe.py"
-    q.write_text(src)
-    tree_imports = set()
-    for node in ast.walk(ast.parse(src)):
-        if isinstance(node, (ast.Import, ast.ImportFrom)):
-            tree_imports.add(type(node).__name__)
-    assert tree_imports == {"Import", "ImportFrom"}
+def test_the_checker_sees_function_local_and_relative_imports():
+    """A function-local or relative import counts like a top-level one: an ir module importing
+    the scene layer inside a function is flagged, and so is a cycle made that way."""
+    mods = {"vdsl.ir.node": 0, "vdsl.ir.probe": 0, "vdsl.scene.effects": 0, "vdsl.lang.ast": 0}
+    src = ("def f():\n    from vdsl.scene import effects\n"
+           "def g():\n    from ..lang import ast\n    from . import node\n")
+    deps = imports_in(src, "vdsl.ir.probe", "vdsl.ir", mods)
+    assert deps == {"vdsl.scene.effects", "vdsl.lang.ast", "vdsl.ir.node"}
+    bad = upward({"vdsl.ir.probe": deps})
+    assert len(bad) == 2 and all("vdsl.ir.probe (ir)" in b for b in bad), bad
     assert find_cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+    assert find_cycles({"a": {"b"}, "b": set()}) == []
 
 
 @pytest.mark.parametrize("layer", LAYERS)

@@ -75,7 +75,11 @@ def test_point_and_grid_entries_match_the_batch_entry(backend):
     import vdsl
     prog = vdsl.loads("scalar f = sin(3 * x.x) * x.y + x.z * x.z")
     fir = prog.ir("f")
-    exe = compile_fields([fir], backend, "float64")
+    if backend == "c":
+        exe = compile_fields([fir], backend, "float64")
+    else:   # the JIT keeps only the batch entries unless asked for all three
+        from vdsl.backends.llvm_jit import LLVMLibrary
+        exe = LLVMLibrary([fir], "float64", export_all=True)
     D = ctypes.POINTER(ctypes.c_double)
     if backend == "c":
         point, grid = exe.lib.vdsl_f, exe.lib.vdsl_f_grid

@@ -22,9 +22,12 @@ from vdsl.ir.evaluate import interval as ref_interval
 from vdsl.ir.node import X, Y, Z
 from vdsl.ir.simplify import simplify
 
+from .._shared import PROSPERO, require
 from ..ir.strategies import expressions
 
-PROSPERO = Path("/work/shared/data/prospero/prospero.vm")
+# one worker runs the module: the Prospero fixtures are built once under xdist
+pytestmark = pytest.mark.xdist_group("tiles")
+
 TAPE_OPS = {"neg", "sin", "cos", "abs", "exp", "sqrt", "log", "add", "sub", "mul", "min", "max", "div"}
 
 _F32 = {"add": np.add, "sub": np.subtract, "mul": np.multiply, "div": np.divide,
@@ -62,9 +65,7 @@ def ref32(root, pts):
 
 @pytest.fixture(scope="module")
 def prospero():
-    if not PROSPERO.is_file():
-        pytest.skip(f"{PROSPERO} not present")
-    return vdsl.import_vm(PROSPERO)
+    return vdsl.import_vm(require(PROSPERO))
 
 
 @pytest.fixture(scope="module")

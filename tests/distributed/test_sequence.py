@@ -9,6 +9,9 @@ from vdsl.formats.image import read_exr
 from .conftest import SCENE
 from .faults import Both, Count, FailOnce
 
+# one worker runs the module: one Dask cluster (the session fixture) under xdist
+pytestmark = pytest.mark.xdist_group("dask-cluster")
+
 
 def _reference(frame, **params):
     return vdsl.render(vdsl.loads(SCENE, frame=frame, **params), threads=1).rgba

@@ -25,12 +25,15 @@ KINKS = {
     "pow": lambda a, b: a,      # a > 0 required for real powers
     "tan": lambda a: np.abs(np.cos(a)),
     "div": lambda a, b: np.abs(b),
+    # atan2(y, x) jumps across the negative x axis and is undefined at the origin: distance to
+    # that closed half-line
+    "atan2": lambda y, x: np.where(x > 0, np.hypot(x, y), np.abs(y)),
     # piecewise polynomial in each voxel: kinks on every voxel face; never generated here,
     # tested against finite differences in tests/ir/test_gridded.py
     "gridsample": lambda x, y, z: np.zeros_like(x),
     "gridgrad": lambda x, y, z: np.zeros_like(x),
 }
-SMOOTH = {"add", "sub", "mul", "neg", "exp", "sin", "cos", "assume"}
+SMOOTH = {"add", "sub", "mul", "neg", "exp", "sin", "cos", "tanh", "assume"}
 
 # Domain-safe wrappers so generated expressions stay finite and moderate.
 UNARY = {
@@ -39,12 +42,14 @@ UNARY = {
     "sqrt": lambda a: B.sqrt(B.add(0.5, B.mul(a, a))),
     "log": lambda a: B.log(B.add(1.0, B.mul(a, a))),
     "tan": lambda a: B.tan(B.mul(0.3, B.sin(a))),
+    "tanh": lambda a: make("tanh", (B.mul(2.0, a),)),
 }
 BINARY = {
     "add": B.add, "sub": B.sub, "mul": B.mul, "min": B.min_, "max": B.max_,
     "div": lambda a, b: B.div(a, B.add(1.5, B.sin(b))),
     "pow": lambda a, b: B.pow_(B.add(1.0, B.mul(a, a)), B.mul(0.5, B.cos(b))),
     "gt": B.gt, "ge": B.ge,
+    "atan2": lambda a, b: make("atan2", (a, b)),   # every quadrant and the cut (kink distance)
 }
 
 

@@ -109,18 +109,15 @@ def test_a_field_of_two_grids_gets_both_as_kernel_arguments():
 
 
 def test_stamping_a_small_sphere_into_a_huge_grid_costs_the_spheres_blocks():
-    """4000³ voxels of bounds; interval bounds of the IR decide which blocks are evaluated."""
-    import time
-
+    """4000³ voxels of bounds; interval bounds of the IR decide which blocks are evaluated.
+    (Its wall time is measured by benchmarks/grid_bench.py, stamp_cost.)"""
     from vdsl.ir import gridref
     src = ("sdf b = sphere(radius = 0.05, center = (0.5, 0.1, -0.3))\n"
            "scalar g = stamp(ramp(b, 0, 0.01), grid = sparse(voxel = 0.002, block = 8),"
            " bounds = aabb((-4, -4, -4), (4, 4, 4)))")
-    t = time.perf_counter()
     f = vdsl.loads(src).field("g", backend="c")
     assert f(np.array([[0.5, 0.1, -0.3]]))[0] == 1.0
     grid = gridref.grid(len(gridref._grids) - 1)
     assert grid.shape == (4000, 4000, 4000)
     # the ball spans 50 voxels: at most (100/8 + 2)^3 blocks of 8^3 can touch it
     assert 0 < grid.blocks_allocated <= (100 // 8 + 2) ** 3
-    assert time.perf_counter() - t < 30

@@ -6,7 +6,7 @@ import pytest
 
 from vdsl.ir import build as B
 from vdsl.ir.node import X, Y, Z, make
-from vdsl.ir.primitives import PRIMITIVES, TOTAL_OPS
+from vdsl.ir.primitives import PRIMITIVES, TOTAL_OPS, LangForm, TapeRule
 
 from .strategies import KINKS, SMOOTH
 
@@ -23,6 +23,56 @@ def test_every_slot_is_filled(op):
     assert isinstance(p.c, str) and all(f"{{{i}}}" in p.c for i in range(p.arity)), op
     # the SIMD OpenCL spelling: a template naming each argument, or None (no vector form)
     assert p.cvec is None or (isinstance(p.cvec, str) and all(f"{{{i}}}" in p.cvec for i in range(p.arity))), op
+    # the kind rule is machine-readable: one scalar or three (a vector) per argument
+    assert sum({"scalar": 1, "vector": 3}[k] for k in p.arg_kinds) == p.arity, (op, p.kind)
+    assert p.result_kind == "scalar", op
+    # the language function, if the op is one: a name per argument, a doc and a seed reference
+    if p.form is not None:
+        assert isinstance(p.form, LangForm), op
+        assert len(p.form.params) == len(p.arg_kinds), op
+        assert all(n.isidentifier() for n in p.form.params) and len(set(p.form.params)) == len(p.form.params)
+        assert p.form.doc and p.form.seed, op
+    # the tape VM rule, if any: hand-written, or monotone with a range
+    if p.tape is not None:
+        assert isinstance(p.tape, TapeRule) and p.tape.rule in ("vm", "monotone"), op
+        assert p.arity in (1, 2) and p.tape.lo <= p.tape.hi, op
+
+
+def test_kind_rules_parse_and_reject_prose():
+    import dataclasses
+    assert PRIMITIVES["atan2"].arg_kinds == ("scalar", "scalar")
+    assert PRIMITIVES["gridsample"].arg_kinds == ("vector",)
+    assert PRIMITIVES["const"].arg_kinds == ()
+    bad = dataclasses.replace(PRIMITIVES["exp"], kind="a scalar function")
+    with pytest.raises(ValueError, match="is not 'ARG"):
+        bad.arg_kinds
+
+
+@pytest.mark.parametrize("op", sorted(op for op, p in PRIMITIVES.items() if p.form is not None))
+def test_table_forms_are_the_language_forms(op):
+    """A table `form` is a language form with those parameters, lowered to the one primitive."""
+    import vdsl
+    from vdsl.ir.node import topo_order
+    from vdsl.lang.signatures import FORMS
+    p = PRIMITIVES[op]
+    f = FORMS[op]
+    assert [(q.name, q.type) for q in f.params] == list(zip(p.form.params, p.arg_kinds))
+    assert (f.result, f.doc, f.seed, f.group) == (p.result_kind, p.form.doc, p.form.seed, "math")
+    args = ", ".join(["x.x", "x.y", "x.z"][:p.arity])
+    (root,) = vdsl.loads(f"scalar f = {op}({args})").ir("f").value
+    assert root.op == op and [a.op for a in root.args] == ["var"] * p.arity
+    assert len(topo_order([root])) == p.arity + 1
+
+
+@pytest.mark.parametrize("op", sorted(op for op, p in PRIMITIVES.items()
+                                      if p.tape is not None and p.tape.rule == "monotone"))
+def test_monotone_tape_rules_hold_for_the_numpy_slot(op):
+    """The tape's generated interval rule assumes a non-decreasing function within [lo, hi]."""
+    p = PRIMITIVES[op]
+    v = np.concatenate([[-np.inf], np.sort(np.random.default_rng(1).normal(0, 30, 20000)), [np.inf]])
+    f = p.numpy(v)
+    assert np.all(np.diff(f) >= 0), op
+    assert np.all((f >= p.tape.lo) & (f <= p.tape.hi)), op
 
 
 def test_ops_that_need_helpers_have_them_for_their_vector_form():

@@ -1,5 +1,4 @@
 """The .vm importer (../shared/data/prospero) and the expression-swell bound on real inputs."""
-import time
 from pathlib import Path
 
 import numpy as np
@@ -8,8 +7,9 @@ import pytest
 import vdsl
 from vdsl.core.errors import VolSyntaxError
 
-VM = Path(__file__).resolve().parents[3] / "shared" / "data" / "prospero" / "prospero.vm"
-needs_vm = pytest.mark.skipif(not VM.exists(), reason="../shared/data/prospero is not beside the checkout")
+from .._shared import PROSPERO as VM, needs
+
+needs_vm = needs(VM)
 
 
 def interpret_vm(text, x, y):
@@ -36,9 +36,7 @@ def interpret_vm(text, x, y):
 
 @needs_vm
 def test_prospero_imports_with_vdsl_sign_convention():
-    t = time.perf_counter()
-    prog = vdsl.import_vm(VM)
-    assert time.perf_counter() - t < 10
+    prog = vdsl.import_vm(VM)     # its time is a measurement: benchmarks/prospero_bench.py
     assert prog.kinds == {"prospero": "scalar"}
     rng = np.random.default_rng(0)
     pts = np.stack([rng.uniform(-1, 1, 2000), rng.uniform(-1, 1, 2000), np.zeros(2000)], axis=1)

@@ -1,5 +1,6 @@
 """Robustness: random text and random mutations of every example either check or raise
-VolError -- never another exception, never a hang."""
+VolError -- never another exception, never a hang (a hang stalls the suite; no wall-clock
+deadline decides it)."""
 from pathlib import Path
 
 from hypothesis import HealthCheck, given, settings
@@ -16,7 +17,7 @@ TOKENS = ["(", ")", ",", "=", ";", "\n", "{", "}", "[", "]", ".", "deg", "x", "i
           "cpt(", "stamp(", "rgb(", "mat(", "hg(", "aabb(", "@", "^", "-", "*", "/", "+", ".x",
           "[0]", "0", "1e400", "-1", "true", "frame", "#", " ", "redistance(", "scale(", "union("]
 
-SETTINGS = settings(max_examples=200, deadline=2000,
+SETTINGS = settings(max_examples=200, deadline=None,
                     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 
 

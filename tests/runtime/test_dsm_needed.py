@@ -5,6 +5,8 @@ import numpy as np
 import vdsl
 from vdsl.rendering import frame as renderer
 from vdsl.runtime import march as M
+from vdsl.runtime.abi import DSM_BLOCK
+from vdsl.runtime.dsm import dsm_block_dims
 
 SCENE = """
 sdf ball = sphere(radius = 0.4, center = (0.3, 0, 0))
@@ -20,7 +22,7 @@ def test_only_blocks_near_positive_density_are_allocated():
     camera, vols, lights, settings = renderer.scene_objects(prog)
     params, ndsm = M.make_params(camera, vols, lights, settings)
     mask = renderer.dsm_blocks_needed(prog, vols, params)[0]
-    assert mask.shape == M.dsm_block_dims(params, 0)
+    assert mask.shape == dsm_block_dims(params, 0)
     assert 0 < mask.sum() < 0.2 * mask.size            # a small ball in a big box
     store, nblocks = M.dsm_store(params, {0: mask})
     assert nblocks == mask.sum() and store.nbytes < 0.2 * 4 * ndsm               # sparse store vs dense vertex array
@@ -37,7 +39,7 @@ def test_only_blocks_near_positive_density_are_allocated():
         for dy in (0, 1):
             for dz in (0, 1):
                 v = np.minimum(cell + [dx, dy, dz], dims - 1)
-                b = v // M.DSM_BLOCK
+                b = v // DSM_BLOCK
                 assert mask[b[:, 0], b[:, 1], b[:, 2]].all()
 
 
@@ -81,6 +83,6 @@ def test_lookups_half_a_step_from_positive_density_find_allocated_blocks():
     for dx in (0, 1):
         for dy in (0, 1):
             for dz in (0, 1):
-                b = (cell + [dx, dy, dz]) // M.DSM_BLOCK
+                b = (cell + [dx, dy, dz]) // DSM_BLOCK
                 assert mask[b[:, 0], b[:, 1], b[:, 2]].all()
 

@@ -1,6 +1,5 @@
 """Grid runtime through the Python bindings: layout, interpolation, FD, stamping, frustum."""
 import ctypes
-import time
 
 import numpy as np
 import pytest
@@ -348,17 +347,16 @@ def _blocks_touching_ball(c, R, B, slack=0.0):
 @pytest.mark.parametrize("whole_box", [False, True])
 def test_stamp_cost_is_the_spheres_not_the_grids(sphere_lib, kind, whole_box):
     """A radius-40 sphere into a 4096^3 grid: allocated blocks are exactly the blocks holding a
-    sample inside the ball (~1e3), evaluations are within those blocks' voxels, fast."""
+    sample inside the ball (~1e3), evaluations are within those blocks' voxels (its wall time
+    is measured by benchmarks/grid_bench.py, stamp_cost)."""
     B = 8
     g = Grid((4096, 4096, 4096), kind, block=B)
     ctypes.c_int64.in_dll(sphere_lib, "evals").value = 0
     c = (1000.3, 2000.7, 3000.1)
     box = ((0, 0, 0), (4096, 4096, 4096)) if whole_box else (
         tuple(x - 41 for x in c), tuple(x + 41 for x in c))
-    t0 = time.perf_counter()
     g.stamp(ctypes.cast(sphere_lib.sphere, ctypes.c_void_p).value, box, blend="add",
             interval=ctypes.cast(sphere_lib.sphere_iv, ctypes.c_void_p).value)
-    dt = time.perf_counter() - t0
     need = _blocks_touching_ball(c, 40.0, B)
     have = {tuple(b) for b in g.block_coords}
     assert have == need
@@ -367,7 +365,6 @@ def test_stamp_cost_is_the_spheres_not_the_grids(sphere_lib, kind, whole_box):
     ball_blocks = 4 / 3 * np.pi * (40 / B) ** 3
     assert 0.8 * ball_blocks < len(have) < 3 * ball_blocks
     assert g.fraction_allocated < 1e-4
-    assert dt < 2.0, dt
     # values: the field at a sample position
     p = g.sample_positions(1000, 2000, 3000)
     r = np.linalg.norm(p - np.array(c, np.float32))

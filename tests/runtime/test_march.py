@@ -9,12 +9,13 @@ import warnings
 import numpy as np
 import pytest
 
+from vdsl.model.values import Phase, Shadow
 from vdsl.runtime import march as M
 
 from ._march_helpers import (box_chord, const_emission, pixel_rays, prelude, sphere_chord)
 
 CAM = M.Camera(eye=(0.0, 0.0, 4.0), look_at=(0.0, 0.0, 0.0), up=(0, 1, 0), fov=math.radians(40))
-UNIT = M.Volume((-1, -1, -1), (1, 1, 1))
+UNIT = M.AABB((-1, -1, -1), (1, 1, 1))
 _cache: dict = {}
 
 
@@ -43,7 +44,7 @@ def test_slab_transmittance_exact(mode):
     lo, hi = (-0.6, -0.5, -0.3), (0.7, 0.4, 0.2)
     sc = scene(prelude("return 2.0f;", emission=EMIT, transmittance=mode))
     s = settings(kappa=0.8, step=0.037)
-    img = sc.render(CAM, [M.Volume(lo, hi)], [], s)
+    img = sc.render(CAM, [M.AABB(lo, hi)], [], s)
     eye, dirs = pixel_rays(CAM, s.width, s.height)
     T = np.exp(-0.8 * 2.0 * box_chord(eye, dirs, lo, hi))
     assert np.allclose(1 - img.rgba[..., 3], T, atol=2e-6, rtol=1e-5)
@@ -83,7 +84,7 @@ def test_overlapping_volumes_mix_by_density():
                   emission="if (v == 0) { out[0] = 1; out[1] = 0; out[2] = 0; }"
                            " else { out[0] = 0; out[1] = 0; out[2] = 1; }")
     sc = scene(pre)
-    box = M.Volume((-0.5, -0.5, -0.5), (0.5, 0.5, 0.5))
+    box = M.AABB((-0.5, -0.5, -0.5), (0.5, 0.5, 0.5))
     s = settings(kappa=0.5, step=0.02)
     img = sc.render(CAM, [box, box], [], s)
     a = img.rgba[..., 3]
@@ -99,7 +100,7 @@ def test_near_far_clipping():
     sc = scene(prelude("return 2.0f;", emission=EMIT))
     cam = M.Camera(eye=(0, 0, 4), look_at=(0, 0, 0), fov=math.radians(30), near=3.4, far=4.5)
     s = settings(kappa=0.7, step=0.013)
-    img = sc.render(cam, [M.Volume(lo, hi)], [], s)
+    img = sc.render(cam, [M.AABB(lo, hi)], [], s)
     eye, dirs = pixel_rays(cam, s.width, s.height)
     T = np.exp(-0.7 * 2.0 * box_chord(eye, dirs, lo, hi, near=3.4, far=4.5))
     assert np.allclose(1 - img.rgba[..., 3], T, atol=2e-6, rtol=1e-5)
@@ -115,7 +116,7 @@ def test_global_lattice_independent_of_near_and_splits():
     assert np.array_equal(one.render(cam2, [UNIT], [], s).rgba, ref)
     # two touching boxes make one segment on the same lattice; the only difference is the
     # extra sub-interval end at the boxes' common face (midpoint-rule accuracy there)
-    halves = [M.Volume((-1, -1, -1), (1, 1, 0.0)), M.Volume((-1, -1, 0.0), (1, 1, 1))]
+    halves = [M.AABB((-1, -1, -1), (1, 1, 0.0)), M.AABB((-1, -1, 0.0), (1, 1, 1))]
     got = two.render(CAM, halves, [], s).rgba
     assert np.abs(got - ref).max() < 1e-3
     # and the order of the volumes does not matter
@@ -211,9 +212,9 @@ def _slab_scene(mode=0, backend="c"):
 ])
 def test_single_scatter_thin_slab(shadow, mode, rtol):
     w, h = 6, 5
-    light = M.Light(tuple(LIGHT_POS), tuple(LIGHT_C), shadow=shadow, dsm_voxel=0.05)
-    s = settings(width=w, height=h, kappa=KAPPA, step=0.005, phase=("hg", G))
-    img = _slab_scene(mode).render(SLAB_CAM, [M.Volume(SLAB_LO, SLAB_HI)], [light], s)
+    light = M.Light(tuple(LIGHT_POS), tuple(LIGHT_C), shadow=Shadow(shadow, 0.05))
+    s = settings(width=w, height=h, kappa=KAPPA, step=0.005, phase=Phase("hg", g=G))
+    img = _slab_scene(mode).render(SLAB_CAM, [M.AABB(SLAB_LO, SLAB_HI)], [light], s)
     ref = single_scatter_reference(w, h, shadows=shadow != "none")
     assert np.allclose(img.rgba[..., :3], ref[..., :3], rtol=rtol, atol=0)
     assert np.allclose(img.rgba[..., 3], ref[..., 3], atol=2e-6)
@@ -223,11 +224,11 @@ def test_forward_scattering_convention():
     """g > 0: a light behind the slab (seen through it) is brighter than the same light in
     front of it, at the same distance."""
     w, h = 4, 4
-    s = settings(width=w, height=h, kappa=KAPPA, step=0.01, phase=("hg", 0.7))
+    s = settings(width=w, height=h, kappa=KAPPA, step=0.01, phase=Phase("hg", g=0.7))
     sc = _slab_scene()
-    vol = [M.Volume(SLAB_LO, SLAB_HI)]
-    behind = sc.render(SLAB_CAM, vol, [M.Light((0, 0, -3), (1, 1, 1), "none")], s).rgba
-    front = sc.render(SLAB_CAM, vol, [M.Light((0, 0, 3), (1, 1, 1), "none")], s).rgba
+    vol = [M.AABB(SLAB_LO, SLAB_HI)]
+    behind = sc.render(SLAB_CAM, vol, [M.Light((0, 0, -3), (1, 1, 1), Shadow("none"))], s).rgba
+    front = sc.render(SLAB_CAM, vol, [M.Light((0, 0, 3), (1, 1, 1), Shadow("none"))], s).rgba
     assert behind[..., 0].mean() > 5 * front[..., 0].mean()
 
 
@@ -236,10 +237,10 @@ def test_dsm_converges_to_march():
     sc = scene(prelude(dens, lights=1, phase=0))
     s = settings(width=12, height=12, kappa=2.0, step=0.02)
     pos, col = (3.0, 2.0, 1.0), (4.0, 4.0, 4.0)
-    ref = sc.render(CAM, [UNIT], [M.Light(pos, col, "march")], s).rgba
+    ref = sc.render(CAM, [UNIT], [M.Light(pos, col, Shadow("march"))], s).rgba
     errs = []
     for h in (0.4, 0.2, 0.1, 0.05):
-        img = sc.render(CAM, [UNIT], [M.Light(pos, col, "dsm", dsm_voxel=h)], s).rgba
+        img = sc.render(CAM, [UNIT], [M.Light(pos, col, Shadow("dsm", h))], s).rgba
         errs.append(np.abs(img[..., :3] - ref[..., :3]).max())
     assert all(b < a for a, b in zip(errs, errs[1:])), errs
     assert errs[-1] < 0.1 * errs[0]
@@ -310,7 +311,7 @@ def test_double_precision_prelude():
     assert sc.config["real_size"] == 8
     lo, hi = (-0.6, -0.5, -0.3), (0.7, 0.4, 0.2)
     s = settings(kappa=0.8, step=0.037)
-    img = sc.render(CAM, [M.Volume(lo, hi)], [], s)
+    img = sc.render(CAM, [M.AABB(lo, hi)], [], s)
     eye, dirs = pixel_rays(CAM, s.width, s.height)
     T = np.exp(-0.8 * 2.0 * box_chord(eye, dirs, lo, hi))
     assert np.allclose(1 - img.rgba[..., 3], T, atol=1e-6)
@@ -321,7 +322,7 @@ def test_scene_config_checked():
     with pytest.raises(ValueError):
         sc.render(CAM, [UNIT, UNIT], [], settings())
     with pytest.raises(ValueError):
-        sc.render(CAM, [UNIT], [], settings(phase=("hg", 1.0)))
+        sc.render(CAM, [UNIT], [], settings(phase=Phase("hg", g=1.0)))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -337,9 +338,9 @@ def test_c_and_opencl_agree(mode):
     pre = prelude(dens, volumes=2, lights=2, phase=1, transmittance=mode, jitter=1,
                   emission="out[0] = 0.1f * v; out[1] = 0.05f; out[2] = 0.0f;",
                   color="out[0] = 1.0f; out[1] = 0.8f; out[2] = 0.6f + 0.2f * z;")
-    vols = [UNIT, M.Volume((0.5, -0.5, -0.5), (1.5, 0.5, 0.5))]
-    lights = [M.Light((3, 2, 1), (3, 3, 3), "march"), M.Light((-2, 3, -2), (1, 2, 3), "dsm", 0.1)]
-    s = settings(width=12, height=10, kappa=1.5, step=0.02, phase=("hg", 0.3), seed=5)
+    vols = [UNIT, M.AABB((0.5, -0.5, -0.5), (1.5, 0.5, 0.5))]
+    lights = [M.Light((3, 2, 1), (3, 3, 3), Shadow("march")), M.Light((-2, 3, -2), (1, 2, 3), Shadow("dsm", 0.1))]
+    s = settings(width=12, height=10, kappa=1.5, step=0.02, phase=Phase("hg", g=0.3), seed=5)
     c = scene(pre, "c").render(CAM, vols, lights, s)
     cl = scene(pre, "opencl").render(CAM, vols, lights, s)
     assert c.rgba[..., :3].max() > 0.05

@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 
 from vdsl.runtime import march as M
 
+from . import _march_helpers as H
 from ._march_helpers import interval_union, pixel_rays
 
 INF = float("inf")
@@ -41,7 +42,7 @@ def test_ray_box_cases(o, d, expect):
     d = np.asarray(d, float)
     n = np.linalg.norm(d)
     du = tuple(d / n) if n else tuple(d)
-    got = M.ray_box(*BOX, o, du)
+    got = H.ray_box(*BOX, o, du)
     if expect is None:
         assert got is None
     else:
@@ -52,13 +53,13 @@ def test_ray_box_cases(o, d, expect):
 
 
 def test_ray_box_degenerate_boxes():
-    assert M.ray_box((1, 0, 0), (0, 1, 1), (0.5, 0.5, 2), (0, 0, -1)) is None      # empty box
-    assert M.ray_box((float("nan"), 0, 0), (1, 1, 1), (0.5, 0.5, 2), (0, 0, -1)) is None
-    got = M.ray_box((-INF, -INF, -1), (INF, INF, 1), (0.3, 0.2, 5), (0, 0, -1))    # infinite slab
+    assert H.ray_box((1, 0, 0), (0, 1, 1), (0.5, 0.5, 2), (0, 0, -1)) is None      # empty box
+    assert H.ray_box((float("nan"), 0, 0), (1, 1, 1), (0.5, 0.5, 2), (0, 0, -1)) is None
+    got = H.ray_box((-INF, -INF, -1), (INF, INF, 1), (0.3, 0.2, 5), (0, 0, -1))    # infinite slab
     assert got == (4.0, 6.0)
-    got = M.ray_box((-INF, -INF, -INF), (INF, INF, INF), (0, 0, 0), (0.6, 0.0, -0.8))
+    got = H.ray_box((-INF, -INF, -INF), (INF, INF, INF), (0, 0, 0), (0.6, 0.0, -0.8))
     assert got == (-INF, INF)
-    flat = M.ray_box((0, 0, 0.5), (1, 1, 0.5), (0.5, 0.5, 2), (0, 0, -1))            # zero thickness
+    flat = H.ray_box((0, 0, 0.5), (1, 1, 0.5), (0.5, 0.5, 2), (0, 0, -1))            # zero thickness
     assert flat == (1.5, 1.5)
 
 
@@ -88,7 +89,7 @@ origin_st = st.tuples(*(st.one_of(coord, st.floats(-6, 6, width=32)) for _ in ra
 def test_ray_box_matches_reference(box, o, d):
     if not any(d):
         d = (0.0, 0.0, -1.0)
-    got = M.ray_box(box[0], box[1], o, d)
+    got = H.ray_box(box[0], box[1], o, d)
     ref = _ref_ray_box(box[0], box[1], o, d)
     if ref is None or got is None:
         # only a float32 rounding at a touching configuration may disagree
@@ -112,11 +113,11 @@ def _positive(segs):
 
 
 def _check_union(boxes, o, d, t_lo=0.0, t_hi=INF):
-    segs = M.segments(boxes, o, d, t_lo, t_hi)
+    segs = H.segments(boxes, o, d, t_lo, t_hi)
     assert len(segs) <= 2 * len(boxes) + 1      # terminates with a bounded number of segments
     ivs = []
     for lo, hi in boxes:
-        r = M.ray_box(lo, hi, o, d)
+        r = H.ray_box(lo, hi, o, d)
         if r is not None:
             a, b = max(r[0], t_lo), min(r[1], t_hi)
             if a <= b:
@@ -169,20 +170,20 @@ def test_camera_rays_match_eqs_335_337():
     eye, dirs = pixel_rays(cam, w, h)
     for j in range(h):
         for i in range(w):
-            got = M.camera_ray(cam, w, h, i + 0.5, j + 0.5)
+            got = H.camera_ray(cam, w, h, i + 0.5, j + 0.5)
             assert np.allclose(got, dirs[j, i], atol=2e-6)
 
 
 def test_camera_orientation_contract():
     cam = M.Camera(eye=(0, 0, 0), direction=(0, 0, -1), up=(0, 1, 0), fov=math.radians(60))
-    right = M.camera_ray(cam, 10, 10, 9.5, 5.0)
-    top = M.camera_ray(cam, 10, 10, 5.0, 0.5)
+    right = H.camera_ray(cam, 10, 10, 9.5, 5.0)
+    top = H.camera_ray(cam, 10, 10, 5.0, 0.5)
     assert right[0] > 0.3 and abs(right[1]) < 1e-6          # right side of the image sees +x
     assert top[1] > 0.3 and abs(top[0]) < 1e-6              # top row sees +y
-    centre = M.camera_ray(cam, 10, 10, 5.0, 5.0)
+    centre = H.camera_ray(cam, 10, 10, 5.0, 5.0)
     assert np.allclose(centre, (0, 0, -1), atol=1e-7)
     # horizontal fov: the left/right image edges are at +-fov/2
-    edge = M.camera_ray(cam, 10, 10, 10.0, 5.0)
+    edge = H.camera_ray(cam, 10, 10, 10.0, 5.0)
     assert math.degrees(math.atan2(edge[0], -edge[2])) == pytest.approx(30.0, abs=1e-4)
 
 
@@ -194,8 +195,8 @@ def _sphere_integral(kind, *params):
     u = np.linspace(math.log(1e-12), math.log(0.05), 40001)
     th1 = np.exp(u)
     th2 = np.linspace(0.05, math.pi, 40001)
-    f1 = M.phase(kind, np.cos(th1), *params) * 2 * math.pi * np.sin(th1) * th1
-    f2 = M.phase(kind, np.cos(th2), *params) * 2 * math.pi * np.sin(th2)
+    f1 = H.phase(kind, np.cos(th1), *params) * 2 * math.pi * np.sin(th1) * th1
+    f2 = H.phase(kind, np.cos(th2), *params) * 2 * math.pi * np.sin(th2)
     # cos(th) of tiny th rounds to 1: evaluate there via the (1 - cos) the function sees
     return np.trapezoid(f1, u) + np.trapezoid(f2, th2)
 
@@ -212,7 +213,7 @@ def test_phase_normalised(kind, params):
         # analytic integral of the leading term -nu / (4 pi k^nu s2^(1+nu)): (k S)^(-nu).
         S = 1e-12
         s2 = np.exp(np.linspace(math.log(S), 0.0, 200001))
-        f = M.phase(kind, 1 - 2 * s2, *params)
+        f = H.phase(kind, 1 - 2 * s2, *params)
         mu, n = params
         nu, k = (3 - mu) / 2, 4 / (3 * (n - 1) ** 2)
         total = np.trapezoid(f * 4 * math.pi * s2, np.log(s2)) + (k * S) ** (-nu)
@@ -223,18 +224,18 @@ def test_phase_normalised(kind, params):
 
 def test_phase_values_and_convention():
     c = np.array([1.0, 0.0, -1.0])
-    hg = M.phase("hg", c, 0.6)
+    hg = H.phase("hg", c, 0.6)
     assert hg[0] > hg[1] > hg[2]                    # g > 0: peaked at cos = 1 (forward)
     ref = (1 - 0.36) / (4 * math.pi * (1 + 0.36 - 1.2 * c) ** 1.5)
     assert np.allclose(hg, ref, rtol=1e-5)
-    assert np.allclose(M.phase("isotropic", c), 1 / (4 * math.pi))
-    ff = M.phase("ff", np.linspace(-1, 1, 20001), 4.0, 1.1)
+    assert np.allclose(H.phase("isotropic", c), 1 / (4 * math.pi))
+    ff = H.phase("ff", np.linspace(-1, 1, 20001), 4.0, 1.1)
     assert np.all(np.isfinite(ff)) and np.all(ff > 0)
     # FF smooth across delta = 1 (removable 0/0 of the bracket): no spike
     k = 4 / (3 * 0.1 ** 2)
     s2 = 1 / k
     cs = 1 - 2 * (s2 + np.linspace(-1e-3, 1e-3, 2001) * s2)
-    v = M.phase("ff", cs, 4.0, 1.1)
+    v = H.phase("ff", cs, 4.0, 1.1)
     assert np.all(np.isfinite(v))
     assert np.max(np.abs(np.diff(v))) < 1e-3 * np.max(v)
     # FF against the seed's formula 3.9 (direct, double) away from the singular points
@@ -247,4 +248,4 @@ def test_phase_values_and_convention():
             + (d * (1 - d ** nu) - nu * (1 - d)) / np.sin(th / 2) ** 2)
             + (1 - d180 ** nu) / (16 * math.pi * (d180 - 1) * d180 ** nu) * (3 * np.cos(th) ** 2 - 1))
     ok = np.abs(d - 1) > 1e-2
-    assert np.allclose(M.phase("ff", np.cos(th), mu, n)[ok], seed[ok], rtol=1e-4)
+    assert np.allclose(H.phase("ff", np.cos(th), mu, n)[ok], seed[ok], rtol=1e-4)

@@ -22,8 +22,8 @@ def _render_small(prog):
     if not any(l.shadow.kind == "dsm" for l in prog.checked.lights):
         return vdsl.render(prog, backend="c", width=W, height=H).rgba
     camera, vols, lights, settings = scene_objects(prog, W, H)
-    lights = [replace(l, dsm_voxel=max(l.dsm_voxel or 0.0, DSM_VOXEL)) if l.shadow == "dsm" else l
-              for l in lights]
+    lights = [replace(l, shadow=replace(l.shadow, voxel=max(l.shadow.voxel or 0.0, DSM_VOXEL)))
+              if l.shadow.kind == "dsm" else l for l in lights]
     scene, _ = compile_scene(prog, "c")
     img = scene.render(camera, vols, lights, settings,
                        scene_data=getattr(scene, "scene_data", None), report=False)

@@ -8,12 +8,14 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from vdsl.model.values import Phase, Shadow
 from vdsl.runtime import march as M
 
+from ..runtime import _march_helpers as H
 from ..runtime._march_helpers import const_emission, prelude
 from ._util import FAST
 
-UNIT = M.Volume((-1, -1, -1), (1, 1, 1))
+UNIT = M.AABB((-1, -1, -1), (1, 1, 1))
 CAM = M.Camera(eye=(0, 0, 4), look_at=(0, 0, 0), fov=math.radians(20))
 _scenes = {}
 
@@ -49,7 +51,7 @@ def test_optically_thick_underflow(mode, kappa):
     """kappa rho ds >> 1: exp(-tau) underflows to 0; alpha = 1, colour = c, nothing NaN."""
     sc = scene("return 1.0f;", emission=const_emission(0.5, 0.25, 1.0), transmittance=mode,
                lights=1, color="out[0] = out[1] = out[2] = 1;")
-    img = sc.render(CAM, [UNIT], [M.Light((3, 3, 3), (1, 1, 1), "march")],
+    img = sc.render(CAM, [UNIT], [M.Light((3, 3, 3), (1, 1, 1), Shadow("march"))],
                     M.RenderSettings(width=3, height=3, step=0.01, kappa=kappa, threshold=0))
     _clean(img)
     assert float(img.rgba[1, 1, 3]) == 1.0
@@ -79,7 +81,7 @@ def test_ray_box_faces_edges_corners_inside(o, d):
     with +-0 direction components: the C slab test equals the exact one, never NaN."""
     if not any(d):
         return
-    got = M.ray_box((-1, -1, -1), (1, 1, 1), o, d)
+    got = H.ray_box((-1, -1, -1), (1, 1, 1), o, d)
     want = _slab((-1, -1, -1), (1, 1, 1), o, d)
     assert (got is None) == (want is None), (o, d, got, want)
     if got is not None:
@@ -118,7 +120,7 @@ def test_up_parallel_to_view_and_degenerate_ranges():
 def test_hg_near_one_is_finite(g):
     c = np.concatenate([np.linspace(-1, 1, 101), [1 - 1e-7, -1 + 1e-7]])
     for sign in (1, -1):
-        p = M.phase("hg", c, sign * g)
+        p = H.phase("hg", c, sign * g)
         assert np.isfinite(p).all() and np.all(p > 0), (g, p)
 
 
@@ -127,14 +129,14 @@ def test_hg_regression_g_rounds_to_one():
     float parameter block; (3.8) gave NaN at cos = 1 and 0 elsewhere, and g = 0.9999999 gave
     +inf at cos = 1 (1 + g^2 - 2g cancels).  Fixed in runtime_c/march.c (clamped g,
     cancellation-free denominator)."""
-    assert np.isfinite(M.phase("hg", np.array([1.0, 0.0, -1.0]), 0.99999999)).all()
+    assert np.isfinite(H.phase("hg", np.array([1.0, 0.0, -1.0]), 0.99999999)).all()
     g = 0.999
-    assert M.phase("hg", np.array([1.0]), g)[0] == pytest.approx((1 + g) / (4 * math.pi * (1 - g) ** 2), rel=1e-3)
+    assert H.phase("hg", np.array([1.0]), g)[0] == pytest.approx((1 + g) / (4 * math.pi * (1 - g) ** 2), rel=1e-3)
 
 
 def test_hg_g_equal_one_is_refused():
     with pytest.raises(ValueError):
-        M.make_params(CAM, [UNIT], [], M.RenderSettings(phase=("hg", 1.0)))
+        M.make_params(CAM, [UNIT], [], M.RenderSettings(phase=Phase("hg", g=1.0)))
     import vdsl
     from vdsl.core.errors import VolError
     with pytest.raises(VolError, match=r"\(-1, 1\)"):
@@ -144,7 +146,7 @@ def test_hg_g_equal_one_is_refused():
 @pytest.mark.parametrize("mu,n", [(3.0001, 1.0001), (4.0, 1.1), (4.9999, 1.5), (3.5, 1.05)])
 def test_ff_small_angle_and_backward(mu, n):
     c = np.array([1.0, 1 - 1e-15, 1 - 1e-9, 0.5, 0.0, -1 + 1e-12, -1.0])
-    p = M.phase("ff", c, mu, n)
+    p = H.phase("ff", c, mu, n)
     assert np.isfinite(p).all() and np.all(p > 0)
     assert p[0] < 3e38                        # Theta = 0 is clamped (s^2 >= 1e-30), float-finite
     assert p[-1] == pytest.approx(p[-2], rel=1e-6)   # Theta = pi is regular
@@ -153,10 +155,10 @@ def test_ff_small_angle_and_backward(mu, n):
 @pytest.mark.parametrize("shadow", ["march", "dsm"])
 def test_light_inside_and_behind_on_the_line_of_sight(shadow):
     sc = scene("return 1.0f;", lights=1, phase=1, color="out[0] = out[1] = out[2] = 1;")
-    s = M.RenderSettings(width=7, height=7, step=0.05, kappa=2, phase=("hg", 0.9))
+    s = M.RenderSettings(width=7, height=7, step=0.05, kappa=2, phase=Phase("hg", g=0.9))
     # inside: at the centre, which is also a DSM vertex (voxel 0.25) and on the centre ray
     for pos in ((0, 0, 0), (0, 0, -3), (0, 0, 1)):
-        img = sc.render(CAM, [UNIT], [M.Light(pos, (5, 5, 5), shadow, dsm_voxel=0.25)], s)
+        img = sc.render(CAM, [UNIT], [M.Light(pos, (5, 5, 5), Shadow(shadow, 0.25))], s)
         _clean(img)
         assert img.stats.nan_count == 0
 
@@ -169,7 +171,7 @@ def test_camera_far_from_the_volume(D):
     dens = "VDSL_REAL r2 = x*x + y*y + z*z; return r2 < 1 ? 1 - r2 : 0;"
     off = np.array([2.0, 1.5, 3.0])
     off = off / np.linalg.norm(off) * (D + 4)
-    cam = M.Camera(eye=tuple(off), look_at=(0, 0, 0), fov=2 * math.atan(1.5 / (D + 4)))
+    cam = M.Camera(eye=tuple(off), look_at=(0, 0, 0), fov=2 * math.atan(1.5 / (D + 4)), far=2 * D)
     s = M.RenderSettings(width=12, height=12, step=0.01, kappa=1)
     out = {}
     for real in ("float", "double"):
@@ -188,7 +190,7 @@ def test_scene_far_from_the_origin(D):
     c = f"(VDSL_REAL){D!r}"
     dens = f"VDSL_REAL a = x - {c}, b = y - {c}, e = z - {c}, r2 = a*a + b*b + e*e; return r2 < 1 ? 1 - r2 : 0;"
     cam = M.Camera(eye=(D + 2, D + 1.5, D + 3), look_at=(D, D, D), fov=math.radians(40))
-    vol = M.Volume((D - 1,) * 3, (D + 1,) * 3)
+    vol = M.AABB((D - 1,) * 3, (D + 1,) * 3)
     s = M.RenderSettings(width=12, height=12, step=0.01, kappa=1)
     out = {}
     for real in ("float", "double"):

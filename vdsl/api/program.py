@@ -14,6 +14,7 @@ from vdsl.backends import BACKENDS, compile_fields
 from vdsl.backends.field import Field
 from vdsl.backends.base import PRECISIONS
 from vdsl.codegen.emit import FieldIR
+from vdsl.codegen.text import SymbolError, field_name, is_c_identifier
 from vdsl.core.errors import VolError, VolNameError
 from vdsl.ir.diff import gradient, jacobian
 from vdsl.lowering.lower import Lowerer
@@ -61,7 +62,12 @@ class Program:
 
     @classmethod
     def from_fields(cls, fields: dict, filename: str = "<ir>", source: str = "") -> "Program":
-        """A program made of already-lowered fields (e.g. an imported .vm file)."""
+        """A program made of already-lowered fields (e.g. an imported .vm file). Each name must
+        make `vdsl_<name>` a C identifier (codegen/text.field_name makes one from any text)."""
+        for name in fields:
+            if not (isinstance(name, str) and is_c_identifier(f"vdsl_{name}")):
+                raise VolNameError(f"{name!r} cannot name a field: use letters, digits and '_' "
+                                   f"(e.g. {field_name(name)!r})", None, filename, source or None)
         self = cls.__new__(cls)
         self.checked = _Prelowered(filename, source, fields)
         self.filename, self.source, self.params = filename, source, {}
@@ -113,18 +119,34 @@ class Program:
             if exe is None:
                 part = (FieldIR(name, fir.kind, fir.value, None) if which == "value" else
                         FieldIR(f"{name}_grad", "vector" if len(fir.grad) == 3 else "matrix", fir.grad, None))
-                exe = _compiled[key] = compile_fields([part], backend, precision)
+                try:
+                    exe = _compiled[key] = compile_fields([part], backend, precision)
+                except SymbolError as exc:
+                    raise self._symbol_error(exc, name) from None
             return exe
 
         return Field(fir, compiled, precision)
 
     def emit(self, target: str = "c", field: str | None = None, precision: str = "float32") -> str:
-        from vdsl.codegen.emit import emit_header, emit_source
-        from vdsl.codegen.llvm import emit_llvm
+        """Source text of the fields (or the scene's kernels); the script's path and names
+        reach it only as safe text (codegen/text.py)."""
         if field is None and getattr(self.checked, "volumes", None):
             return self.emit_scene(target, precision)
         names = [field] if field else list(self.checked.decls)
         firs = [self.ir(n) for n in names]
+        try:
+            return self._emit_fields(firs, target, precision)
+        except SymbolError as exc:
+            raise self._symbol_error(exc, exc.field) from None
+
+    def _symbol_error(self, exc: SymbolError, name: str | None) -> VolNameError:
+        """A name the generated code cannot take, at its declaration where the script has one."""
+        decl = self.checked.decls.get(name) if name else None
+        return VolNameError(str(exc), getattr(decl, "name_span", None), self.filename, self.source or None)
+
+    def _emit_fields(self, firs, target: str, precision: str) -> str:
+        from vdsl.codegen.emit import emit_header, emit_source
+        from vdsl.codegen.llvm import emit_llvm
         if target == "c":
             return emit_source(firs, "c", precision, banner=self.filename)
         if target == "h":
@@ -192,7 +214,8 @@ def load(path, **params) -> Program:
 
 def import_vm(path, name: str | None = None) -> Program:
     """A Program with one scalar field from a Prospero `.vm` file (lowering/vm.py), named after
-    the file's stem unless `name` is given, positive inside."""
+    the file's stem (made an identifier: 'my-file.vm' gives 'my_file') unless `name` is given,
+    positive inside."""
     from vdsl.lowering.vm import read_vm
-    fname, field, text = read_vm(path, name)
+    fname, field, text = read_vm(path, name if name is not None else field_name(Path(path).stem))
     return Program.from_fields({fname: field}, filename=str(path), source=text)

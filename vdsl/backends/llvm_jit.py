@@ -2,11 +2,22 @@
 
 An LLVMLibrary owns its execution engine (and so the machine code): a Field keeps its library
 alive, and the engine is dropped with it.
+
+Compile latency. Only the `<fn>_batch` entries are called from here (unless export_all), so the
+point functions and `<fn>_grid` loops of the emitted module are made internal before optimising: the
+point function is inlined into the batch loop and then dropped, the grid loop is dropped
+unoptimised, and O3 works on one copy of each body instead of three (the batch code is the
+same, bit for bit). The loop vectoriser's cost on one loop grows with the body's size times the
+length of its arithmetic chains (its type inference walks the chains: a 7,900-instruction
+gradient of fig_11_5_cumulo took 14 s in float64 and 33 s in float32, for at most 1.3x faster
+and in float32 slower code); above VECTORIZE_WORK the loop is left to the SLP vectoriser alone.
+Every field of the examples and Prospero stay well below it (docs/performance.md).
 """
 from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import re
 import threading
 
 import llvmlite.binding as llvm
@@ -37,8 +48,40 @@ def _machine():
         cpu=llvm.get_host_cpu_name(), features=llvm.get_host_cpu_features().flatten(), opt=3)
 
 
+# chain_work() above which the loop vectoriser is not run: the largest example field below it
+# (fig_11_7_ppt_torus's gradient, 4e5) vectorises in ~2 s; fig_11_5_cumulo's layer3 gradient
+# (1.1e6) would take 14-33 s
+VECTORIZE_WORK = 600_000
+# instructions whose result type the vectoriser reads off their operands (so its type inference
+# walks back through them); calls, loads, casts and compares end a chain
+_CHAIN_OPS = frozenset({"fadd", "fsub", "fmul", "fdiv", "frem", "fneg", "add", "sub", "mul",
+                        "xor", "and", "or", "shl", "lshr", "ashr", "select"})
+_DEF = re.compile(r'^\s*(%"[^"]+"|%[-\w.$]+) = (\w+) (.*)$', re.M)
+_USE = re.compile(r'%"[^"]+"|%[-\w.$]+')
+
+
+def chain_work(ir_text: str) -> int:
+    """Per function, the sum over its instructions of the longest chain of arithmetic ending at
+    each (a chain restarts at a call, load, cast or compare), which the loop vectoriser's cost
+    on the loop the function is inlined into grows with; the largest over the module. Linear in
+    the text (~20 ms for 8,000 instructions)."""
+    most = 0
+    for body in ir_text.split("\ndefine ")[1:]:      # value names are local to a function
+        depth: dict[str, int] = {}
+        total = 0
+        for name, op, rest in _DEF.findall(body):
+            d = 1 + max((depth.get(u, 0) for u in _USE.findall(rest)), default=0) if op in _CHAIN_OPS else 0
+            depth[name] = d
+            total += d
+        most = max(most, total)
+    return most
+
+
 class LLVMLibrary(Executable):
-    def __init__(self, fields: list[FieldIR], precision: str = "float32"):
+    """export_all keeps every entry of docs/embedding.md (<fn>, <fn>_batch, <fn>_grid) callable
+    through self.engine, each optimised; by default only the batch entries are."""
+
+    def __init__(self, fields: list[FieldIR], precision: str = "float32", export_all: bool = False):
         self.precision = precision
         tm = _machine()
         self.ir_text = str(emit_module(fields, precision))
@@ -52,8 +95,14 @@ class LLVMLibrary(Executable):
             path = cache_dir() / f"failed-{hashlib.sha256(self.ir_text.encode()).hexdigest()[:16]}.ll"
             path.write_text(self.ir_text)
             raise InternalError(f"generated LLVM IR is invalid; it is saved in {path}\n{str(exc)[:2000]}") from None
+        if not export_all:            # what is never called from here need not be optimised
+            entries = {f"{fn}_batch" for f in fields for fn, _ in entry_names(f)}
+            for fn in mod.functions:
+                if not fn.is_declaration and fn.name not in entries:
+                    fn.linkage = llvm.Linkage.internal
+        self.vectorize_work = chain_work(self.ir_text)
         pto = llvm.PipelineTuningOptions(speed_level=3)
-        pto.loop_vectorization = True
+        pto.loop_vectorization = self.vectorize_work <= VECTORIZE_WORK
         pto.slp_vectorization = True
         pb = llvm.create_pass_builder(tm, pto)
         pb.getModulePassManager().run(mod, pb)

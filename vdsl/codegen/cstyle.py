@@ -23,8 +23,9 @@ from typing import Callable
 from vdsl.ir import gridref as G
 from vdsl.ir.primitives import C_HELPERS, PRIMITIVES
 from vdsl.codegen.ssa import SSA
+from vdsl.codegen.text import c_comment
 
-_MATH = re.compile(r"\$([a-z]+)")
+_MATH = re.compile(r"\$([a-z][a-z0-9]*)")  # $sqrt, $atan2
 
 
 @dataclass(frozen=True)
@@ -349,7 +350,7 @@ def render_point(fn: str, ssa: SSA, dialect: Dialect, precision: str, comment: s
     takes them as arguments is unsupported."""
     params, _ = _grid_text(dialect, ssa, grids)
     body = render_body(ssa, dialect, precision)
-    head = f"/* {comment} */\n" if comment else ""
+    head = c_comment(comment) + "\n" if comment else ""   # comments hold names: text.py
     v = dialect.value
     return (f"{head}{dialect.point_qualifier} void {fn}{dialect.suffix}({v} x, {v} y, {v} z, "
             f"{v} *out{params}) {{\n"

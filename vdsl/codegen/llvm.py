@@ -11,8 +11,9 @@ from __future__ import annotations
 
 from llvmlite import ir
 
-from vdsl.codegen.emit import FieldIR, linearised
+from vdsl.codegen.emit import FieldIR, check_symbols, entry_names, linearised
 from vdsl.codegen.ssa import SSA
+from vdsl.codegen.text import llvm_string
 
 _REAL = {"float32": ir.FloatType(), "float64": ir.DoubleType()}
 
@@ -128,7 +129,11 @@ def _grid_function(module: ir.Module, fn: str, point: ir.Function, k: int, real)
 
 
 def emit_module(fields: list[FieldIR], precision: str = "float32", name: str = "vdsl") -> ir.Module:
-    module = ir.Module(name=name)
+    # entry names are C identifiers (emit.entry_names), which LLVM takes unquoted; llvmlite
+    # writes the module name into `; ModuleID = "..."` as it is, so it is escaped here
+    check_symbols([(f.name, fn, {"", "_batch", "_grid"}) for f in fields for fn, _ in entry_names(f)],
+                  set(), "llvm")
+    module = ir.Module(name=llvm_string(name))
     real = _REAL[precision]
     for fn, _what, ssa in linearised(fields):
         point = _point_function(module, fn, ssa, real)

@@ -89,12 +89,11 @@ VDSL_INLINE vdsl_real vdsl_gridgrad(vdsl_real x, vdsl_real y, vdsl_real z, int g
 def cl_header() -> str:
     """runtime_c/grid_lookup.h (and the headers it includes) for OpenCL C, includes inlined so the
     program source is self-contained and its cache key covers the lookups. Placed before the
-    field prelude; its float32 `vdsl_real` is renamed `vdsl_grid_real`, since a float64 field
-    still reads the float32 payload."""
+    field prelude; its payload type is `vdsl_grid_real` (float32), apart from the field's
+    `vdsl_real`, so a float64 field reads the float32 payload."""
     from vdsl.core.resources import runtime_dir
-    from vdsl.runtime.march import inline_includes
-    text = inline_includes('#include "grid_lookup.h"\n', [runtime_dir()])
-    return f"#define vdsl_real vdsl_grid_real\n{text}\n#undef vdsl_real\n"
+    from vdsl.toolchain.includes import inline_includes
+    return inline_includes('#include "grid_lookup.h"\n', [runtime_dir()]) + "\n"
 
 
 CL_HELPER = r"""

@@ -55,7 +55,8 @@ from vdsl.lang import ast
 from vdsl.lang import kinds as K
 from vdsl.lang.fold import BadConstant, NotConstant
 from vdsl.lang.infer import RESERVED, Bound, ExprChecker, suggest
-from vdsl.lang.scene import SETTINGS, Camera, Light, RenderSettings, Volume
+from vdsl.lang.scene import SETTINGS, Volume
+from vdsl.model.scene import Camera, Light, RenderSettings
 from vdsl.lang.signatures import OPTIONAL, REQUIRED
 
 __all__ = ["check", "Checked", "Bound", "describe", "parse_define"]
@@ -381,7 +382,7 @@ class _Check:
         if any(c < 0 for c in v["color"]):
             self.err(VolValueError("light setting 'color' must have components >= 0",
                                    spans.get("color", b.span)))
-        return Light(b.name, v["position"], v["color"], v["shadow"], b.span, spans)
+        return Light(v["position"], v["color"], v["shadow"], name=b.name, span=b.span, spans=spans)
 
     def _camera(self, b, render: RenderSettings):
         v, spans, ok = self._settings(b)
@@ -404,8 +405,8 @@ class _Check:
                 self.err(VolValueError("camera 'up' must not be parallel to the view direction "
                                        "(look_at - eye)", spans.get("up", b.span)))
         aspect = v["aspect"] if v["aspect"] is not None else render.width / render.height
-        return Camera(b.name, v["eye"], v["look_at"], v["up"], v["fov"], aspect, v["near"],
-                      v["far"], b.span, spans)
+        return Camera(eye=v["eye"], look_at=v["look_at"], up=v["up"], fov=v["fov"], aspect=aspect,
+                      near=v["near"], far=v["far"], name=b.name, span=b.span, spans=spans)
 
     def _render(self, b) -> RenderSettings:
         v, spans, ok = self._settings(b)

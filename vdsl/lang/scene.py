@@ -1,4 +1,7 @@
-"""Scene blocks: their settings (names, types, defaults, ranges) and the checked results.
+"""Scene blocks: their settings (names, types, defaults, ranges) and the checked volumes.
+
+Camera, lights and render settings are the one scene model of vdsl/model/scene.py; the
+defaults below are read from its dataclasses, so the language and the runtime share them.
 
 Settings use the same parameter records (signatures.P) as the built-in forms, so they are
 bound, kind-checked, folded and range-checked by the same code. Field-valued settings stay
@@ -9,10 +12,16 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from vdsl.core.errors import NOWHERE, Span
+from vdsl.core.errors import Span
 from vdsl.lang import ast
 from vdsl.model import values as V
+from vdsl.model.scene import Camera, Light, RenderSettings
 from vdsl.lang.signatures import NONZERO, OPTIONAL, REQUIRED, FieldDefault, P, Range, ge, gt
+
+def _d(cls, name):
+    """The model's default of a setting (one set of defaults: vdsl/model/scene.py)."""
+    return cls.__dataclass_fields__[name].default
+
 
 SETTINGS: dict[str, tuple[P, ...]] = {
     "volume": (
@@ -23,29 +32,29 @@ SETTINGS: dict[str, tuple[P, ...]] = {
     ),
     "light": (
         P("position", "vector3", REQUIRED, doc="point light position x^L (eq. 3.4)"),
-        P("color", "color3", (1.0, 1.0, 1.0), doc="light color c^L, components >= 0"),
-        P("shadow", "shadow", V.Shadow("march"), doc="how T^L (eq. 3.5) is found"),
+        P("color", "color3", _d(Light, "color"), doc="light color c^L, components >= 0"),
+        P("shadow", "shadow", _d(Light, "shadow"), doc="how T^L (eq. 3.5) is found"),
     ),
     "camera": (
         P("eye", "vector3", REQUIRED, doc="camera position x_C (3.4)"),
-        P("look_at", "vector3", (0.0, 0.0, 0.0), doc="point at the image centre"),
-        P("up", "vector3", (0.0, 1.0, 0.0), NONZERO, doc="up direction v_C"),
-        P("fov", "number", math.radians(40), Range(0, math.pi, True, True, unit="deg"),
+        P("look_at", "vector3", _d(Camera, "look_at"), doc="point at the image centre"),
+        P("up", "vector3", _d(Camera, "up"), NONZERO, doc="up direction v_C"),
+        P("fov", "number", _d(Camera, "fov"), Range(0, math.pi, True, True, unit="deg"),
           doc="horizontal field of view f_C"),
         P("aspect", "number", OPTIONAL, gt(0), doc="width / height; default: render width/height"),
-        P("near", "number", 0.1, ge(0), doc="d_near"),
-        P("far", "number", 100.0, gt(0), doc="d_far, > near"),
+        P("near", "number", _d(Camera, "near"), ge(0), doc="d_near"),
+        P("far", "number", _d(Camera, "far"), gt(0), doc="d_far, > near"),
     ),
     "render": (
-        P("width", "int", 640, ge(1, 16384), doc="image width in pixels"),
-        P("height", "int", 360, ge(1, 16384), doc="image height in pixels"),
-        P("step", "number", 0.01, gt(0), doc="march step Delta s (3.2)"),
-        P("kappa", "number", 1.0, ge(0), doc="extinction kappa (eq. 3.1)"),
-        P("phase", "phase", V.Phase("isotropic"), doc="phase function P (eqs. 3.8-3.12)"),
-        P("transmittance", "transmittance", V.Transmittance("constant"),
+        P("width", "int", _d(RenderSettings, "width"), ge(1, 16384), doc="image width in pixels"),
+        P("height", "int", _d(RenderSettings, "height"), ge(1, 16384), doc="image height in pixels"),
+        P("step", "number", _d(RenderSettings, "step"), gt(0), doc="march step Delta s (3.2)"),
+        P("kappa", "number", _d(RenderSettings, "kappa"), ge(0), doc="extinction kappa (eq. 3.1)"),
+        P("phase", "phase", _d(RenderSettings, "phase"), doc="phase function P (eqs. 3.8-3.12)"),
+        P("transmittance", "transmittance", _d(RenderSettings, "transmittance"),
           doc="Delta T per step (eqs. 3.25-3.28)"),
-        P("jitter", "bool", False, doc="randomise the first sample along each ray"),
-        P("threshold", "number", 1e-4, Range(0, 1, False, True),
+        P("jitter", "bool", _d(RenderSettings, "jitter"), doc="randomise the first sample along each ray"),
+        P("threshold", "number", _d(RenderSettings, "threshold"), Range(0, 1, False, True),
           doc="stop a ray when its transmittance falls below this"),
         P("shadow_step", "number", OPTIONAL, gt(0),
           doc="step of shadow marches and DSM builds (eq. 3.5); default: step"),
@@ -62,46 +71,6 @@ class Volume:
     emission: ast.Expr | None
     bounds: V.AABB | None
     span: Span
-    spans: dict[str, Span] = field(default_factory=dict, compare=False)
-
-
-@dataclass(frozen=True)
-class Light:
-    name: str
-    position: V.Vec3
-    color: V.Vec3
-    shadow: V.Shadow
-    span: Span
-    spans: dict[str, Span] = field(default_factory=dict, compare=False)
-
-
-@dataclass(frozen=True)
-class Camera:
-    name: str
-    eye: V.Vec3
-    look_at: V.Vec3
-    up: V.Vec3
-    fov: float                      # radians
-    aspect: float                   # given, or render width / height
-    near: float
-    far: float
-    span: Span
-    spans: dict[str, Span] = field(default_factory=dict, compare=False)
-
-
-@dataclass(frozen=True)
-class RenderSettings:
-    width: int = 640
-    height: int = 360
-    step: float = 0.01
-    kappa: float = 1.0
-    phase: V.Phase = V.Phase("isotropic")
-    transmittance: V.Transmittance = V.Transmittance("constant")
-    jitter: bool = False
-    threshold: float = 1e-4
-    shadow_step: float | None = None
-    precision: str | None = None
-    span: Span = NOWHERE
     spans: dict[str, Span] = field(default_factory=dict, compare=False)
 
 

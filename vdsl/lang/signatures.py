@@ -17,6 +17,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Callable
 
+from vdsl.ir.primitives import PRIMITIVES
 from vdsl.model import values as V
 
 
@@ -120,22 +121,26 @@ def _f(group, name, params, result, doc, seed, checks=()):
     return Form(name, tuple(params), result, doc, seed, group, tuple(checks))
 
 
-def _math1(name, doc, seed):
-    return _f("math", name, [P("f", "scalar")], "scalar", doc, seed)
+def _primitive_forms() -> list[Form]:
+    """The math forms that are one primitive each, from the primitive table: its `form` slot
+    (parameter names, doc, seed) and its `kind` (parameter kinds, result). Their builders
+    (vdsl/lowering/library.py) and constant folding (vdsl/lang/fold.py) come from it too."""
+    out = []
+    for op, p in PRIMITIVES.items():
+        if p.form is not None:
+            params = [P(name, kind) for name, kind in zip(p.form.params, p.arg_kinds, strict=True)]
+            out.append(_f("math", op, params, p.result_kind, p.form.doc, p.form.seed))
+    return out
 
 
 _ORIGIN = (0.0, 0.0, 0.0)
 _ZAXIS = (0.0, 0.0, 1.0)
 
 _LIST = [
-    # math (2.3: eqs. 2.9-2.11) -- also folded when their arguments are constants
-    _math1("exp", "e raised to f", "eq. 2.10"),
-    _math1("log", "natural logarithm of f", "1.3"),
-    _math1("sqrt", "square root of f", "1.3"),
-    _math1("sin", "sine of f (radians)", "1.3"),
-    _math1("cos", "cosine of f (radians)", "eq. 2.11"),
-    _math1("tan", "tangent of f (radians)", "1.3"),
-    _math1("abs", "absolute value of f", "1.3"),
+    # math (2.3: eqs. 2.9-2.11) -- also folded when their arguments are constants. The forms
+    # that are one primitive come from the table; min/max (variadic), pow (integer exponents
+    # lower to products, see Lowerer.power) and clamp (constant bounds) are written here
+    *_primitive_forms(),
     _f("math", "min", [P("fields", "scalar", variadic=2)], "scalar",
        "smallest of the arguments", "1.3"),
     _f("math", "max", [P("fields", "scalar", variadic=2)], "scalar",

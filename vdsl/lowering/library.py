@@ -15,7 +15,8 @@ from vdsl.ir import build as B
 from vdsl.ir.diff import gradient, jacobian
 from vdsl.ir.fieldvalue import (FieldValue, const_vec, mat_mat, mat_vec, outer, scalar, transpose, vcross,
                          vdot, vlen, vscale, vsub)
-from vdsl.ir.node import VARS
+from vdsl.ir.node import VARS, make
+from vdsl.ir.primitives import PRIMITIVES
 
 # ---- small helpers ----------------------------------------------------------------------------
 
@@ -193,16 +194,33 @@ def rotate_of(f: FieldValue, axis, angle, about) -> FieldValue:
 # ---- the builders --------------------------------------------------------------------------
 
 
-def _math1(fn):
-    return lambda L, a: scalar(fn(L.scalar(a["f"])))
+def _primitive(op, params):
+    """The builder of a form that is one primitive (its `form` slot in the primitive table)."""
+    return lambda L, a: scalar(make(op, tuple(L.scalar(a[name]) for name in params)))
 
 
 def _variadic(fn):
     return lambda L, a: scalar(_reduce(fn, [L.scalar(e) for e in a["fields"]]))
 
 
+FLT_MIN = 1.1754943508222875e-38   # the smallest normal float32 (exact in float32)
+
+
+def _safe_len(comps):
+    """|v| as m |v / m|, m = max |v_i| (the scaling of _safe_normalize): its first and second
+    derivatives never form 1/|v|^3, which overflows float32 within 1e-13 of v = 0 and made
+    npt(sphere)'s Jacobian inf - inf = NaN at |x| = 5e-23 (tests/stability/test_surface_maps.py);
+    |0| = 0 with derivative 0, as sqrt's rule gives. Below the smallest normal float32 (where
+    OpenCL devices may flush v / m to 0 / 0) the length is taken as m: off by at most sqrt(3)
+    at |v| < 1.2e-38."""
+    m = _reduce(B.max_, [B.abs_(c) for c in comps])
+    ok = B.gt(m, FLT_MIN)
+    w = tuple(_safe_div(c, m, ok) for c in comps)
+    return B.mul(m, B.sqrt(B.select(ok, vdot(w, w), 1.0)))   # |w|^2 in [1, 3]; at v = 0, m = 0
+
+
 def _sphere(L, a):
-    return scalar(B.sub(a["radius"], vlen(vsub(VARS, const_vec(a["center"])))), "sdf")
+    return scalar(B.sub(a["radius"], _safe_len(vsub(VARS, const_vec(a["center"])))), "sdf")
 
 
 def _axial(axis):
@@ -326,8 +344,7 @@ def _redistance(L, a):
 
 
 BUILDERS = {
-    "exp": _math1(B.exp), "log": _math1(B.log), "sqrt": _math1(B.sqrt), "sin": _math1(B.sin),
-    "cos": _math1(B.cos), "tan": _math1(B.tan), "abs": _math1(B.abs_),
+    **{op: _primitive(op, p.form.params) for op, p in PRIMITIVES.items() if p.form is not None},
     "min": _variadic(B.min_), "max": _variadic(B.max_),
     "pow": lambda L, a: scalar(L.power(L.scalar(a["f"]), a["e"])),
     "clamp": lambda L, a: scalar(B.clamp(L.scalar(a["f"]), float(a["lo"]), float(a["hi"]))),

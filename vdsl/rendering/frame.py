@@ -11,12 +11,15 @@ import os
 import sys
 import time
 from collections import OrderedDict
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from vdsl.core.errors import NOWHERE, VolRenderError
+from vdsl.model.values import AABB
 from vdsl.runtime import march as M
+from vdsl.runtime.abi import DSM_BLOCK, RenderStats, make_params
+from vdsl.runtime.dsm import dsm_block_dims, dsm_lights, dsm_stats
 from vdsl.scene.frame import frame_volumes, objects_to_frame, scene_origin
 from vdsl.scene.prelude import prelude, prelude_and_data
 from vdsl.scene.volumes import volume_boxes
@@ -60,15 +63,12 @@ def scene_objects(prog, width=None, height=None):
         if b is None:
             raise _error(prog, f"volume {v.name}: its density has no finite bound that vdsl can "
                                f"prove; give one with bounds = aabb(lo, hi)", v.span)
-        vols.append(M.Volume(*b))
-    lights = [M.Light(l.position, l.color, l.shadow.kind, l.shadow.voxel) for l in c.lights]
-    phase = {"isotropic": ("isotropic",), "hg": ("hg", r.phase.g), "ff": ("ff", r.phase.mu, r.phase.n)}[r.phase.kind]
-    camera = M.Camera(eye=cam.eye, look_at=cam.look_at, up=cam.up, fov=cam.fov,
-                      aspect=cam.aspect if (width is None and height is None) else None,
-                      near=cam.near, far=cam.far)
-    settings = M.RenderSettings(width=w, height=h, step=r.step, kappa=r.kappa,
-                                threshold=r.threshold, phase=phase, shadow_step=r.shadow_step,
-                                frame=int(prog.params.get("frame", 0)))
+        vols.append(AABB(*b))
+    lights = list(c.lights)
+    # the checker's camera and settings are the model the marcher reads; a size given here
+    # overrides the script's, and then the aspect follows the new size
+    camera = cam if (width is None and height is None) else replace(cam, aspect=None)
+    settings = replace(r, width=w, height=h, frame=int(prog.params.get("frame", 0)))
     # the marcher works in the scene frame, like the prelude's fields (vdsl/scene/frame.py)
     camera, vols, lights, settings = objects_to_frame(camera, vols, lights, settings, scene_origin(prog))
     return camera, vols, lights, settings
@@ -83,12 +83,13 @@ def compile_scene(prog, backend: str = "c", precision: str = "float32", threads:
     if backend == "c":
         from vdsl.backends.c import bind_grids
         text, eff = prelude(prog, "c", precision)
-        scene = M.compile_scene(text, "c", threads=threads or os.cpu_count() or 2)
+        scene = M.compile_scene(text, "c", origin=scene_origin(prog),
+                                threads=threads or os.cpu_count() or 2)
         bind_grids(scene.lib)
     elif backend == "opencl":
         # the marcher's kernels pass one scene-data buffer: the grids the fields read, packed
         text, eff, data = prelude_and_data(prog, "opencl", precision)
-        scene = M.compile_scene(text, "opencl")
+        scene = M.compile_scene(text, "opencl", origin=scene_origin(prog))
         if data is not None:
             data.flags.writeable = False   # fixed: CLScene keeps its device copy across renders
             scene.scene_data = data
@@ -116,12 +117,12 @@ def dsm_blocks_needed(prog, vols, params) -> dict:
 
     from vdsl.ir.evaluate import interval
     dens = [d.s for d, _, _ in frame_volumes(prog)[0]]   # vols and params are in the frame
-    B = M.DSM_BLOCK
+    B = DSM_BLOCK
     out = {}
-    for l in M.dsm_lights(params):
+    for l in dsm_lights(params):
         lo = np.array(params.dsm_lo[l][:3], float)
         h = float(params.dsm_voxel[l])
-        nb = M.dsm_block_dims(params, l)
+        nb = dsm_block_dims(params, l)
         b = np.stack(np.meshgrid(*[np.arange(n) for n in nb], indexing="ij"), -1).reshape(-1, 3)
         # linear and sampled transmittance light a step's midpoint when the step's mean is
         # positive, up to half a step from the positive density: widen the test by that
@@ -271,8 +272,8 @@ def _c_rows(scene, camera, vols, lights, settings, data, y0, y1, threads, dsm_ne
     dsm_needed: callable(params) -> DSM block masks (dsm_blocks_needed), or None for all."""
     scene._check(vols, lights)
     scene.check_frame(settings)
-    params, ndsm = M.make_params(camera, vols, lights, settings)
-    stats = M.RenderStats()
+    params, ndsm = make_params(camera, vols, lights, settings)
+    stats = RenderStats()
     t0 = time.perf_counter()
     dsm_ptr = None
     if ndsm:
@@ -294,7 +295,7 @@ def _c_rows(scene, camera, vols, lights, settings, data, y0, y1, threads, dsm_ne
             while len(_dsms) > _DSM_KEEP:   # the scene is kept so that id(scene) stays unique
                 _dsms.popitem(last=False)
         dsm_ptr = dsm.ctypes.data
-        M._dsm_stats(stats, params, dsm, nblocks)
+        dsm_stats(stats, params, dsm, nblocks)
     t1 = time.perf_counter()
     rows = np.zeros((y1 - y0, params.width, 4), dtype=np.float32)
     cst = scene.march_rows(params, data, dsm_ptr, y0, y1, rows)

@@ -1,8 +1,9 @@
 """What a scene calls for: the effects the compiler derives from its blocks.
 
 Each effect carries the scene line that asked for it, so `vdslc emit --explain` can say why a
-kernel contains what it contains, and the prelude generator (scene_codegen.py) emits only
-those parts: compile-time switches, never runtime branches for absent effects.
+kernel contains what it contains, and the prelude generator (prelude.py) emits only those
+parts: compile-time switches, never runtime branches for absent effects. The switches' codes
+are the marcher's ABI (vdsl/runtime/abi.py PHASE, TRANSMITTANCE, SHADOW).
 """
 from __future__ import annotations
 
@@ -11,10 +12,6 @@ from dataclasses import dataclass, field
 from vdsl.core.errors import NOWHERE, Span
 from vdsl.ir.node import topo_order
 from vdsl.scene.volumes import lower_volumes
-
-PHASES = {"isotropic": 0, "hg": 1, "ff": 2}
-TRANSMITTANCES = {"constant": 0, "linear": 1, "sampled": 2}
-SHADOWS = {"none": 0, "march": 1, "dsm": 2}
 
 
 @dataclass(frozen=True)

@@ -20,6 +20,7 @@ from dataclasses import replace
 import numpy as np
 
 from vdsl.ir import build as B
+from vdsl.model.scene import shift_objects
 from vdsl.ir.fieldvalue import FieldValue
 from vdsl.ir.node import VARS, Node
 from vdsl.ir.rewrite import Rewriter, rewrite
@@ -215,7 +216,6 @@ def objects_to_frame(camera, vols, lights, settings, origin):
     """Camera, volumes and lights relative to the frame origin, and settings that say so."""
     if not any(origin):
         return camera, vols, lights, settings
-    from vdsl.runtime.march import shift_objects
     camera, vols, lights = shift_objects(camera, vols, lights, origin, sign=-1.0)
     return camera, vols, lights, replace(settings, origin=tuple(origin))
 

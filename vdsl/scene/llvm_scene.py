@@ -55,7 +55,7 @@ def compile_llvm_scene(prog, precision: str, threads: int):
         table[3 * i + 1] = lib.engine.get_function_address(f"vdsl_vol{i}_color_batch")
         table[3 * i + 2] = (lib.engine.get_function_address(f"vdsl_vol{i}_emission_batch")
                             if emi is not None else lib.engine.get_function_address("vdsl_zero_batch"))
-    scene = M.compile_scene(prelude(eff, precision, origin), "c", threads=threads)
+    scene = M.compile_scene(prelude(eff, precision, origin), "c", origin=origin, threads=threads)
     scene._llvm = lib            # keeps the machine code alive as long as the scene
     scene.scene_data = table
     return scene, eff

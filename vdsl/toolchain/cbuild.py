@@ -23,8 +23,12 @@ if platform.machine() in ("x86_64", "AMD64"):
     # arithmetic, so the wide registers win (Prospero: 1.3x)
     CFLAGS.append("-mprefer-vector-width=512")
 # gcc's optimiser is superlinear on very long functions: a 7,500-operation field takes ~20 s at
-# -O2 and ~3 s at -O1 for ~15% slower code. Sources above this size build at -O1.
+# -O2 and ~3 s at -O1 for ~15% slower code. Sources above this size build at -O1, without the
+# loop vectoriser: the `omp simd` batch loop would still have it if-convert the whole body (a
+# third of the build of Prospero's 750 KB gradient, 64 s -> 33 s here) only to leave the loop
+# scalar ("control flow in loop"), the same code either way.
 LARGE_SOURCE = 400_000
+LARGE_FLAGS = ["-O1", "-fno-tree-loop-vectorize"]
 _loaded: dict[str, ctypes.CDLL] = {}
 
 
@@ -61,7 +65,7 @@ def build_library(sources: dict[str, str], *, name: str = "lib", include_dirs: l
     """Compile {filename: text} into one shared library and return its path (cached)."""
     include_dirs = [Path(d) for d in include_dirs]
     size = sum(len(t) for t in sources.values())
-    opt = ["-O1"] if size > LARGE_SOURCE else ["-O2"]
+    opt = LARGE_FLAGS if size > LARGE_SOURCE else ["-O2"]
     flags = CFLAGS + opt + list(extra_flags) + [f"-I{d}" for d in include_dirs]
     key = _key(sources, flags, include_dirs)
     out = cache_dir() / f"{name}-{key}.so"
