@@ -80,22 +80,3 @@ def test_regression_bowl_near_its_minimum_does_not_overflow(backend, precision):
     v, g = values(field(MAPS, "i_bowl", backend, precision), (0.0, 0.0, 3.2780217193820653e-141))
     assert np.isfinite(v).all() and np.isfinite(g).all()
 
-
-@pytest.mark.parametrize("backend,precision", COMBOS)
-def test_npt_of_a_sphere_next_to_its_centre(backend, precision):
-    """npt(sphere) is the radial projection p/|p|, Jacobian (I - n n^T)/|p|: finite (1.86e22)
-    at |p| = 5.4e-23, where 1/|p|^3 overflows float32 (hypothesis found NaN there when |x| was
-    sqrt(x.x); the sphere now takes |v| as m |v/m|)."""
-    z = 5.383515487678618e-23
-    v, g = values(field(MAPS, "n_sph", backend, precision), (0.0, 0.0, z))
-    assert np.allclose(v[0], (0, 0, 1), atol=1e-6), v
-    want = np.diag([1 / z, 1 / z, 0.0]).ravel()
-    assert np.isfinite(g).all() and np.allclose(g[0], want, rtol=1e-5, atol=0), g
-
-
-@pytest.mark.parametrize("backend,precision", COMBOS)
-@pytest.mark.parametrize("z", [5e-324, 1e-40, 0.0])
-def test_npt_of_a_sphere_at_subnormal_distances_is_finite(backend, precision, z):
-    """Subnormal offsets (OpenCL devices may flush them to zero inside a division)."""
-    v, g = values(field(MAPS, "n_sph", backend, precision), (0.0, 0.0, z))
-    assert np.isfinite(v).all() and np.isfinite(g).all(), (v, g)

@@ -203,24 +203,8 @@ def _variadic(fn):
     return lambda L, a: scalar(_reduce(fn, [L.scalar(e) for e in a["fields"]]))
 
 
-FLT_MIN = 1.1754943508222875e-38   # the smallest normal float32 (exact in float32)
-
-
-def _safe_len(comps):
-    """|v| as m |v / m|, m = max |v_i| (the scaling of _safe_normalize): its first and second
-    derivatives never form 1/|v|^3, which overflows float32 within 1e-13 of v = 0 and made
-    npt(sphere)'s Jacobian inf - inf = NaN at |x| = 5e-23 (tests/stability/test_surface_maps.py);
-    |0| = 0 with derivative 0, as sqrt's rule gives. Below the smallest normal float32 (where
-    OpenCL devices may flush v / m to 0 / 0) the length is taken as m: off by at most sqrt(3)
-    at |v| < 1.2e-38."""
-    m = _reduce(B.max_, [B.abs_(c) for c in comps])
-    ok = B.gt(m, FLT_MIN)
-    w = tuple(_safe_div(c, m, ok) for c in comps)
-    return B.mul(m, B.sqrt(B.select(ok, vdot(w, w), 1.0)))   # |w|^2 in [1, 3]; at v = 0, m = 0
-
-
 def _sphere(L, a):
-    return scalar(B.sub(a["radius"], _safe_len(vsub(VARS, const_vec(a["center"])))), "sdf")
+    return scalar(B.sub(a["radius"], vlen(vsub(VARS, const_vec(a["center"])))), "sdf")
 
 
 def _axial(axis):
