@@ -195,7 +195,7 @@ def test_comment_text_is_inert_and_reversible(text):
 
 
 def test_comment_text_leaves_ordinary_paths_alone():
-    for p in ("examples/csg.vol", "/home/a b/scene_2-final.vol", "C:/x/(old) [v2], y+z=1.vol"):
+    for p in ("examples/csg.vol", "/srv/a b/scene_2-final.vol", "C:/x/(old) [v2], y+z=1.vol"):
         assert T.comment_text(p) == p
 
 

@@ -15,6 +15,8 @@ from vdsl.ir.primitives import PRIMITIVES
 
 BACKENDS = ["numpy", "c", "llvm", "opencl"]
 PTS = np.random.default_rng(11).uniform(-2, 2, size=(500, 3))
+# (backend, precision) pairs; the numpy reference evaluates in float64 only
+COMBOS = [(b, p) for b in BACKENDS for p in ("float32", "float64") if (b, p) != ("numpy", "float32")]
 
 
 def _tanh_closed(v):
@@ -63,11 +65,8 @@ SCRIPT_FIELDS = {
 }
 
 
-@pytest.mark.parametrize("backend", BACKENDS)
-@pytest.mark.parametrize("precision", ["float32", "float64"])
+@pytest.mark.parametrize("backend,precision", COMBOS)
 def test_values_on_every_backend(backend, precision):
-    if backend == "numpy" and precision == "float32":
-        pytest.skip("the reference evaluates in float64")
     pts = PTS.astype(np.float32).astype(np.float64) if precision == "float32" else PTS
     tol = 4e-6 if precision == "float32" else 1e-13
     for name, (expr, want) in SCRIPT_FIELDS.items():
@@ -121,12 +120,9 @@ def test_atan2_gradient_is_the_rotation_field_and_zero_at_the_origin():
     assert np.isnan(evaluate([g[0]], nan)[0][0])
 
 
-@pytest.mark.parametrize("backend", BACKENDS)
-@pytest.mark.parametrize("precision", ["float32", "float64"])
+@pytest.mark.parametrize("backend,precision", COMBOS)
 def test_atan2_gradient_near_the_origin_is_finite_and_right(backend, precision):
     """1/r up to 1e30 in float32, where x^2 + y^2 alone would underflow (r < 1e-19)."""
-    if backend == "numpy" and precision == "float32":
-        pytest.skip("the reference evaluates in float64")
     f = _field("scalar a = atan2(x.y, x.x)", "a", backend, precision)
     r = 10.0 ** -np.arange(0, 31, 3)
     ang = np.linspace(-3, 3, len(r))
