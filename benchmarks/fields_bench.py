@@ -322,9 +322,17 @@ def to_markdown(mach: dict, pro: dict, pyro: dict, notes: list) -> str:
           "- **LLVM**: brute force over all pixels (the JIT-compiled batch loop on both cores), the "
           "reference and the fallback of `render_mask` for fields the tape VM cannot read. LLVM "
           "does *not* JIT-compile the pruned tapes: they are interpreted by the C tape VM (a "
-          "per-tile JIT would cost more to compile than the tile takes to interpret).",
+          "per-tile JIT would cost more to compile than the tile takes to interpret)."
+          " Compile latency: only the `_batch` entries are optimised (the emitted point and grid "
+          "functions are made internal and dropped: O3 sees one copy of the body, not three; the "
+          "batch machine code is unchanged), and the loop vectoriser is skipped where its cost "
+          "would be quadratic in long arithmetic chains (`llvm_jit.chain_work` above 6e5: of the "
+          "examples only fig_11_5_cumulo's layer3 gradient, 33 s → 2.3 s CPU to compile in "
+          "float32 on a 2-core AMD EPYC, its code 1.8× slower).",
           "- **C**: brute force, the generated C99 compiled by cc (the field body forced inline "
-          "into the `omp simd` batch loop), on both cores.",
+          "into the `omp simd` batch loop), on both cores."
+          " Sources above 400 KB build at `-O1 -fno-tree-loop-vectorize` (Prospero's 750 KB "
+          "gradient: 64 s → 33 s, the same code).",
           "- **OpenCL**: brute force on PoCL's CPU device (all cores), the `_batch_simd` kernel: "
           "each work-item evaluates 16 points as `float16` vectors (PoCL does not vectorise a "
           "long kernel across work-items itself); fields with an operation that has no vector "

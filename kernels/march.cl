@@ -4,7 +4,9 @@
  *   vdsl_render_kernel: global size (width, height); one work-item per pixel.
  *   vdsl_dsm_advance_kernel:  global size (nu, nv) of a DSM face, once per vertex plane;
  *   vdsl_dsm_resample_kernel: global size (dims along the face's axes b, c), after each advance.
- *   vdsl_params_size_kernel: writes sizeof(vdsl_render_params), to check the host layout.
+ *   Each runs at one work-group shape, its global size rounded up to whole groups (CLScene:
+ *   PoCL builds a kernel per shape), so every kernel returns at once past its true size.
+ *   vdsl_params_size_kernel: sizeof(vdsl_render_params) and the compiled DSM lights (host checks).
  *
  * stats: int[VDSL_CL_STATS_WORDS], slots VDSL_CL_STAT_* (march_codes.h) = [nan_count,
  * have_first, x, y, z (float bits), nonfinite_count, 0, 0]; the "first" NaN location is the

@@ -8,6 +8,7 @@ import pytest
 
 from vdsl.model.values import Shadow
 from vdsl.runtime import march as M
+from vdsl.runtime.abi import SHADOW
 from vdsl.runtime.dsm import dsm_block_dims
 
 from . import _march_helpers as H
@@ -189,6 +190,7 @@ def test_opencl_dsm_store_does_not_depend_on_the_launch_shape():
     vol = M.AABB((-1.2, -1, -1), (1, 2, 1))
     s = M.RenderSettings(width=6, height=5, step=0.02, kappa=2.0)
     cl = M.compile_scene(prelude(dens, lights=1), backend="opencl")
+    assert cl.dsm_lights_compiled == 0               # shadow methods from the parameters
     cl.keep_dsm = True
     launches = []
 
@@ -214,10 +216,11 @@ def test_opencl_dsm_store_does_not_depend_on_the_launch_shape():
         assert np.array_equal(cl.last_dsm.view(np.int32), ref.view(np.int32)), local
 
 
-@pytest.mark.parametrize("shadow, lights, expected", [(None, 2, 0), ("(i) == 0 ? 1 : 2", 2, 1)])
-def test_opencl_scene_knows_its_compiled_dsm_lights(shadow, lights, expected):
+def test_opencl_scene_knows_its_compiled_dsm_lights():
     """A prelude that fixes the shadow methods (VDSL_LIGHT_SHADOW, as vdsl/scene/prelude.py
     does) tells the OpenCL scene how many DSM lights it has, so it builds the DSM kernels while
-    it compiles; with the methods left to the parameters it cannot know (0)."""
-    cl = M.compile_scene(prelude("return 1.0f;", lights=lights, shadow=shadow), backend="opencl")
-    assert cl.dsm_lights_compiled == expected
+    it compiles (with the methods left to the parameters it cannot know: 0, checked above).
+    Light 1 of 3 is the DSM one, the others march."""
+    methods = f"(i) == 1 ? {SHADOW['dsm']} : {SHADOW['march']}"
+    cl = M.compile_scene(prelude("return 1.0f;", lights=3, shadow=methods), backend="opencl")
+    assert cl.dsm_lights_compiled == 1

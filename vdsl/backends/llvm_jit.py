@@ -3,15 +3,16 @@
 An LLVMLibrary owns its execution engine (and so the machine code): a Field keeps its library
 alive, and the engine is dropped with it.
 
-Compile latency. Only the `<fn>_batch` entries are called from here (unless export_all), so the
-point functions and `<fn>_grid` loops of the emitted module are made internal before optimising: the
-point function is inlined into the batch loop and then dropped, the grid loop is dropped
-unoptimised, and O3 works on one copy of each body instead of three (the batch code is the
-same, bit for bit). The loop vectoriser's cost on one loop grows with the body's size times the
-length of its arithmetic chains (its type inference walks the chains: a 7,900-instruction
-gradient of fig_11_5_cumulo took 14 s in float64 and 33 s in float32, for at most 1.3x faster
-and in float32 slower code); above VECTORIZE_WORK the loop is left to the SLP vectoriser alone.
-Every field of the examples and Prospero stay well below it (docs/performance.md).
+Compile latency. Only the `<fn>_batch` entries are called from here (unless export_all), so
+the point functions and `<fn>_grid` loops of the emitted module are made internal before
+optimising: the point function is inlined into the batch loop and dropped, the grid loop is
+dropped unoptimised, and O3 works on one copy of each body instead of three (the batch entry
+gets the same machine code). The loop vectoriser's cost on one loop grows with the body's
+size times the length of its arithmetic chains (LLVM 22's VPlan CSE infers each recipe's type
+afresh by walking its chain): the 7,900-instruction layer3 gradient of fig_11_5_cumulo took
+14 s to optimise in float64 and 30 s in float32 (2.3 s without it, for code 1.8x slower).
+Above VECTORIZE_WORK the loop is left to the SLP vectoriser alone; of the examples' 176
+entries only that one is above it (and Prospero's gradient), docs/performance.md.
 """
 from __future__ import annotations
 
@@ -48,9 +49,9 @@ def _machine():
         cpu=llvm.get_host_cpu_name(), features=llvm.get_host_cpu_features().flatten(), opt=3)
 
 
-# chain_work() above which the loop vectoriser is not run: the largest example field below it
+# chain_work() above which the loop vectoriser is not run: the largest example entry below it
 # (fig_11_7_ppt_torus's gradient, 4e5) vectorises in ~2 s; fig_11_5_cumulo's layer3 gradient
-# (1.1e6) would take 14-33 s
+# (1.1e6) took 14-33 s
 VECTORIZE_WORK = 600_000
 # instructions whose result type the vectoriser reads off their operands (so its type inference
 # walks back through them); calls, loads, casts and compares end a chain
@@ -70,7 +71,9 @@ def chain_work(ir_text: str) -> int:
         depth: dict[str, int] = {}
         total = 0
         for name, op, rest in _DEF.findall(body):
-            d = 1 + max((depth.get(u, 0) for u in _USE.findall(rest)), default=0) if op in _CHAIN_OPS else 0
+            d = 0
+            if op in _CHAIN_OPS:
+                d = 1 + max((depth.get(u, 0) for u in _USE.findall(rest)), default=0)
             depth[name] = d
             total += d
         most = max(most, total)

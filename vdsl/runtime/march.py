@@ -272,6 +272,12 @@ class CLScene(_Scene):
         self._render_k = self.program.vdsl_render_kernel
         self._advance_k = self.program.vdsl_dsm_advance_kernel
         self._resample_k = self.program.vdsl_dsm_resample_kernel
+        wg, dev = cl.kernel_work_group_info.WORK_GROUP_SIZE, self.queue.device
+        limit = {k: k.get_work_group_info(wg, dev)
+                 for k in (self._render_k, self._advance_k, self._resample_k)}
+        self.RENDER_LOCAL = self._fit(self.RENDER_LOCAL, limit[self._render_k])
+        self.DSM_LOCAL = self._fit(self.DSM_LOCAL, min(limit[self._advance_k],
+                                                       limit[self._resample_k]))
         self.dsm_lights_compiled = int(out[1])
         self._build_kernels(d_zero, dsm=self.dsm_lights_compiled > 0)
 
@@ -283,6 +289,16 @@ class CLScene(_Scene):
     # at once): one build per kernel and program (docs/performance.md, "OpenCL deep shadow
     # maps"). 64 items, 16 along x, suit PoCL (it runs a group's items as one loop) and GPUs.
     RENDER_LOCAL = DSM_LOCAL = (16, 4)
+
+    @staticmethod
+    def _fit(local: tuple[int, int], limit: int) -> tuple[int, int]:
+        """`local`, halved (y first) until a device whose kernels allow `limit` items runs it."""
+        x, y = local
+        while x * y > limit and y > 1:
+            y //= 2
+        while x * y > limit and x > 1:
+            x //= 2
+        return x, y
 
     @staticmethod
     def _global(n0: int, n1: int, local: tuple[int, int]) -> tuple[int, int]:
