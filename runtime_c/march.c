@@ -209,6 +209,77 @@ VDSL_INLINE vdsl_real vdsl_density_m(VDSL_SCENE_DATA_T scene, const vdsl_ray_iv 
     return sum;
 }
 
+/* ---------------------------------------------------------------------------------------- */
+/* batched density (C only): VDSL_BATCH samples of one ray per call of the scene's vector    */
+/* entry, instead of one scalar call per sample                                               */
+/* ---------------------------------------------------------------------------------------- */
+/* The prelude sets VDSL_BATCH (> 1) and, with VDSL_HAS_DENSITY_BATCH, defines
+       VDSL_INLINE void vdsl_scene_density_n(VDSL_SCENE_DATA_T scene, int v, int n,
+           const vdsl_real *x, const vdsl_real *y, const vdsl_real *z, vdsl_real *out);
+   giving out[j] = vdsl_scene_density(scene, v, x[j], y[j], z[j]) for j < n <= VDSL_BATCH,
+   bit for bit (the generated vector point functions are tested bitwise against the scalar
+   ones).  The loops below then consume the batch's samples in order with the same arithmetic
+   as the one-sample loop, so the image is the same; only stats.samples grows by the samples a
+   ray that terminates inside a batch evaluated and did not use (< VDSL_BATCH per ray). */
+#ifndef VDSL_BATCH
+#define VDSL_BATCH 1
+#endif
+#if defined(VDSL_OPENCL)           /* a work-item is already one lane of the device's vectors */
+#undef VDSL_BATCH
+#define VDSL_BATCH 1
+#endif
+#if VDSL_BATCH > 1
+#if !(defined(VDSL_HAS_DENSITY_BATCH) && VDSL_HAS_DENSITY_BATCH)
+/* no vector entry: the scalar one per sample (the batched loops stay testable without one) */
+VDSL_INLINE void vdsl_scene_density_n(VDSL_SCENE_DATA_T scene, int v, int n, const vdsl_real *x,
+                                      const vdsl_real *y, const vdsl_real *z, vdsl_real *out) {
+    for (int j = 0; j < n; ++j) out[j] = vdsl_scene_density(scene, v, x[j], y[j], z[j]);
+}
+#endif
+/* sum[j], rv[j][v] (rv may be NULL) for the samples at t[j] masked at tm[j], j < n: what n
+   calls of vdsl_density_m give, NaN accounting in the same order */
+VDSL_INLINE void vdsl_density_batch(VDSL_SCENE_DATA_T scene, const vdsl_ray_iv *r, int n,
+                                    const vdsl_real *t, const vdsl_real *tm, vdsl_real *sum,
+                                    vdsl_real (*rv)[VDSL_NUM_VOLUMES], vdsl_acc *acc) {
+    vdsl_real x[VDSL_BATCH], y[VDSL_BATCH], z[VDSL_BATCH];
+    vdsl_real gx[VDSL_BATCH], gy[VDSL_BATCH], gz[VDSL_BATCH], g[VDSL_BATCH];
+    vdsl_real raw[VDSL_NUM_VOLUMES][VDSL_BATCH];
+    int in[VDSL_NUM_VOLUMES][VDSL_BATCH];
+    for (int j = 0; j < n; ++j) {
+        x[j] = r->o[0] + t[j] * r->d[0]; y[j] = r->o[1] + t[j] * r->d[1]; z[j] = r->o[2] + t[j] * r->d[2];
+    }
+    for (int v = 0; v < VDSL_NUM_VOLUMES; ++v) {
+        int m = 0;      /* the samples inside volume v's interval, gathered */
+        for (int j = 0; j < n; ++j) {
+            in[v][j] = r->ok[v] && tm[j] >= r->a[v] && tm[j] <= r->b[v];
+            if (in[v][j]) { gx[m] = x[j]; gy[m] = y[j]; gz[m] = z[j]; ++m; }
+        }
+        if (m) vdsl_scene_density_n(scene, v, m, gx, gy, gz, g);
+        m = 0;
+        for (int j = 0; j < n; ++j) raw[v][j] = in[v][j] ? g[m++] : VR(0);
+    }
+    acc->samples += n;
+    for (int j = 0; j < n; ++j) {
+        vdsl_real s = VR(0);
+        for (int v = 0; v < VDSL_NUM_VOLUMES; ++v) {
+            vdsl_real rho = in[v][j] ? vdsl_sanitize_density(raw[v][j], x[j], y[j], z[j], acc) : VR(0);
+            if (rv) rv[j][v] = rho;
+            s += rho;
+        }
+        sum[j] = s;
+    }
+}
+/* vdsl_density_batch over any n, VDSL_BATCH at a time */
+VDSL_INLINE void vdsl_density_many(VDSL_SCENE_DATA_T scene, const vdsl_ray_iv *r, int n,
+                                   const vdsl_real *t, const vdsl_real *tm, vdsl_real *sum,
+                                   vdsl_real (*rv)[VDSL_NUM_VOLUMES], vdsl_acc *acc) {
+    for (int j = 0; j < n; j += VDSL_BATCH) {
+        int m = n - j < VDSL_BATCH ? n - j : VDSL_BATCH;
+        vdsl_density_batch(scene, r, m, t + j, tm + j, sum + j, rv ? rv + j : 0, acc);
+    }
+}
+#endif
+
 /* The next volume-interval end point after t (INFINITY if none).  Sub-intervals of the march
    end at these "events" as well as at lattice points, so each sub-interval lies wholly inside
    or outside every volume: AABB boundaries inside a merged segment are integrated exactly. */
@@ -265,6 +336,35 @@ VDSL_INLINE void vdsl_march_begin(vdsl_march_it *it, vdsl_real t0, vdsl_real t_e
     it->in_seg = 0;
 }
 
+#if defined(VDSL_HAS_INTERVAL_HOOK) && VDSL_HAS_INTERVAL_HOOK
+/* With an interval hook a segment may begin and end inside the boxes, off the lattice.  Widened
+   to the lattice points around it, but never before the search start it->t nor past t_end or
+   the boxes holding its ends (those limits are piece ends of the hook-free march too), its
+   pieces are exactly pieces of the march without the hook: skipping changes no sample
+   position, and where the hook's gaps hold no density, no value (docs/marcher.md §5). */
+VDSL_INLINE void vdsl_snap_segment(const vdsl_ray_iv *r, const vdsl_march_it *it,
+                                   vdsl_real *s0, vdsl_real *s1) {
+    vdsl_real lo = *s0, hi = *s1, blo = lo, bhi = hi;
+    for (int v = 0; v < VDSL_NUM_VOLUMES; ++v) {
+        if (!r->ok[v]) continue;
+        if (r->a[v] <= lo && lo <= r->b[v] && r->a[v] < blo) blo = r->a[v];
+        if (r->a[v] <= hi && hi <= r->b[v] && r->b[v] > bhi) bhi = r->b[v];
+    }
+    vdsl_i64 k = (vdsl_i64)floor(lo / it->h - it->off);
+    vdsl_real q = ((vdsl_real)k + it->off) * it->h;     /* the iterator's own lattice formula */
+    while (q > lo) { --k; q = ((vdsl_real)k + it->off) * it->h; }
+    if (q < it->t) q = it->t;
+    if (q < blo) q = blo;
+    *s0 = q;
+    k = (vdsl_i64)ceil(hi / it->h - it->off);
+    q = ((vdsl_real)k + it->off) * it->h;
+    while (q < hi) { ++k; q = ((vdsl_real)k + it->off) * it->h; }
+    if (q > bhi) q = bhi;
+    if (q > it->t_end) q = it->t_end;
+    *s1 = q;
+}
+#endif
+
 /* The next piece into it->a, it->b (1), or 0 when the ray is done.  Termination: within a
    segment every piece advances a (the lattice counter grows until a lattice point passes a;
    b stops at events and the segment end, which lie beyond a); segments advance as in
@@ -294,6 +394,9 @@ VDSL_INLINE int vdsl_march_next(VDSL_SCENE_DATA_T scene, const vdsl_ray_iv *r, v
             || s0 >= it->t_end)
             return 0;
         if (s1 > it->t_end) s1 = it->t_end;
+#if defined(VDSL_HAS_INTERVAL_HOOK) && VDSL_HAS_INTERVAL_HOOK
+        vdsl_snap_segment(r, it, &s0, &s1);
+#endif
         it->k = (vdsl_i64)floor(s0 / it->h - it->off);
         it->b = s0;
         it->s1 = s1;
@@ -390,12 +493,28 @@ VDSL_INLINE int vdsl_integrate_piece(VDSL_SCENE_DATA_T scene, const vdsl_ray_iv 
     vdsl_real integral = *sum;
     vdsl_march_it it;
     vdsl_march_begin(&it, t0, t1, h, VR(0));
+#if VDSL_BATCH > 1
+    for (;;) {          /* VDSL_BATCH pieces ahead, then consumed in order */
+        vdsl_real qa[VDSL_BATCH], qb[VDSL_BATCH], qt[VDSL_BATCH], qrho[VDSL_BATCH];
+        int n = 0;
+        while (n < VDSL_BATCH && vdsl_march_next(scene, r, &it)) {
+            qa[n] = it.a; qb[n] = it.b; qt[n] = VR(0.5) * (it.a + it.b); ++n;
+        }
+        if (n) vdsl_density_batch(scene, r, n, qt, qt, qrho, 0, acc);
+        for (int j = 0; j < n; ++j) {
+            integral += qrho[j] * (qb[j] - qa[j]);
+            if (integral > lim) { *sum = integral; return 1; }   /* T^L < threshold */
+        }
+        if (n < VDSL_BATCH) break;
+    }
+#else
     while (vdsl_march_next(scene, r, &it)) {
         vdsl_real tm = VR(0.5) * (it.a + it.b);
         vdsl_real rho = vdsl_density_m(scene, r, VDSL_NUM_VOLUMES, tm, tm, 0, acc);
         integral += rho * (it.b - it.a);
         if (integral > lim) { *sum = integral; return 1; }   /* T^L < threshold */
     }
+#endif
     *sum = integral;
     return 0;
 }
@@ -513,6 +632,29 @@ VDSL_INLINE void vdsl_sample_color(vdsl_params_ptr p, VDSL_SCENE_DATA_T scene, v
 #endif
 }
 
+/* One piece [tm - ds/2, tm + ds/2] of the primary march with mean density rho_mean (its
+   sample at tm: rho, per volume rv): its colour into L (3.23) and its transmittance into T
+   (3.24).  Returns 0 once T < threshold (early termination). */
+VDSL_INLINE int vdsl_march_absorb(vdsl_params_ptr p, VDSL_SCENE_DATA_T scene, vdsl_dsm_ptr dsm,
+                                  const vdsl_ray_iv *r, vdsl_real tm, vdsl_real ds,
+                                  vdsl_real rho_mean, vdsl_real rho, const vdsl_real *rv,
+                                  vdsl_real *T, vdsl_real *tau_sum, vdsl_real L[3], vdsl_acc *acc) {
+    if (!(rho_mean > VR(0))) return 1;
+    vdsl_real tau = VR(p->kappa) * rho_mean * ds;
+#if VDSL_HAS_EMISSION || (VDSL_HAS_SCATTER && VDSL_NUM_LIGHTS > 0)
+    vdsl_real one_minus_dT = -expm1(-tau);   /* 1 - Delta T, exact for thin steps */
+    vdsl_real c[3];
+    vdsl_sample_color(p, scene, dsm, r, tm, rv, rho, c, acc);
+    vdsl_real wgt = *T * one_minus_dT;
+    for (int q = 0; q < 3; ++q) L[q] += c[q] * wgt;                                       /* 3.23 */
+#else
+    (void)scene; (void)dsm; (void)r; (void)tm; (void)rho; (void)rv; (void)L; (void)acc;
+#endif
+    *T *= exp(-tau);                                                                       /* 3.24 */
+    *tau_sum += tau;
+    return *T >= VR(p->threshold);
+}
+
 /* ---------------------------------------------------------------------------------------- */
 /* the primary march (3.22-3.24) of one pixel                                                 */
 /* ---------------------------------------------------------------------------------------- */
@@ -522,7 +664,7 @@ VDSL_INLINE void vdsl_march_pixel(vdsl_params_ptr p, VDSL_SCENE_DATA_T scene, vd
     vdsl_preal dp[3];
     vdsl_camera_ray_p(p, (vdsl_real)px + VR(0.5), (vdsl_real)py + VR(0.5), dp);
     for (int k = 0; k < 3; ++k) { o[k] = VR(p->eye[k]); d[k] = (vdsl_real)dp[k]; }
-    vdsl_real step = VR(p->step), kappa = VR(p->kappa), thr = VR(p->threshold);
+    vdsl_real step = VR(p->step), thr = VR(p->threshold);
     /* Local frame (docs/stability.md): the ray origin moves forward along the ray to the
        lattice point K*step just before the first box entry (K >= 0 from the unclipped boxes,
        so it does not depend on near/far), computed in vdsl_preal.  Ray parameters then stay
@@ -579,6 +721,95 @@ VDSL_INLINE void vdsl_march_pixel(vdsl_params_ptr p, VDSL_SCENE_DATA_T scene, vd
     vdsl_real rho_a = VR(0);    /* density at the piece's start: the previous piece's rho_b */
 #endif
     int live = T > thr;         /* a threshold >= 1 marches nothing */
+#if VDSL_BATCH > 1
+    /* VDSL_BATCH pieces ahead: their samples in batches (the mean-density samples of every
+       piece first, then the colour samples of the pieces with density), then consumed in
+       order with the one-sample loop's arithmetic (below) */
+    while (live) {
+        vdsl_real qa[VDSL_BATCH], qb[VDSL_BATCH], qt[VDSL_BATCH], qmean[VDSL_BATCH];
+        vdsl_real qrho[VDSL_BATCH], qrv[VDSL_BATCH][VDSL_NUM_VOLUMES];
+        int n = 0;
+  #if VDSL_TRANSMITTANCE == VDSL_TRANSMITTANCE_LINEAR
+        int qfresh[VDSL_BATCH];
+  #elif VDSL_TRANSMITTANCE == VDSL_TRANSMITTANCE_SAMPLED
+        vdsl_i64 qk[VDSL_BATCH];
+  #endif
+        while (n < VDSL_BATCH && vdsl_march_next(scene, &r, &it)) {
+            qa[n] = it.a; qb[n] = it.b; qt[n] = VR(0.5) * (it.a + it.b);
+  #if VDSL_TRANSMITTANCE == VDSL_TRANSMITTANCE_LINEAR
+            qfresh[n] = it.fresh;
+  #elif VDSL_TRANSMITTANCE == VDSL_TRANSMITTANCE_SAMPLED
+            qk[n] = it.k;
+  #endif
+            ++n;
+        }
+        if (n == 0) break;
+  #if VDSL_TRANSMITTANCE == VDSL_TRANSMITTANCE_CONSTANT
+        vdsl_density_many(scene, &r, n, qt, qt, qrho, qrv, acc);                       /* 3.25 */
+        for (int j = 0; j < n; ++j) qmean[j] = qrho[j];
+  #else
+    #if VDSL_TRANSMITTANCE == VDSL_TRANSMITTANCE_LINEAR
+        vdsl_real st[2 * VDSL_BATCH], sm[2 * VDSL_BATCH], sv[2 * VDSL_BATCH];
+        int ns = 0;
+        for (int j = 0; j < n; ++j) {
+            if (qfresh[j]) { st[ns] = qa[j]; sm[ns] = qt[j]; ++ns; }
+            st[ns] = qb[j]; sm[ns] = qt[j]; ++ns;
+        }
+        vdsl_density_many(scene, &r, ns, st, sm, sv, 0, acc);
+        ns = 0;
+        for (int j = 0; j < n; ++j) {
+            if (qfresh[j]) rho_a = sv[ns++];
+            vdsl_real rho_b = sv[ns++];
+            qmean[j] = VR(0.5) * (rho_a + rho_b);                                        /* 3.26 */
+            rho_a = rho_b;
+        }
+    #else
+        vdsl_real st[VDSL_TRANSMITTANCE_SAMPLES * VDSL_BATCH], sm[VDSL_TRANSMITTANCE_SAMPLES * VDSL_BATCH];
+        vdsl_real sv[VDSL_TRANSMITTANCE_SAMPLES * VDSL_BATCH];
+        int ns = 0;
+        for (int j = 0; j < n; ++j) {
+            vdsl_real ds = qb[j] - qa[j];
+            for (int i = 0; i < VDSL_TRANSMITTANCE_SAMPLES; ++i) {
+      #if VDSL_JITTER
+                vdsl_real u = vdsl_u01(vdsl_hash32(key ^ vdsl_hash32((uint32_t)qk[j] * 0x85ebca6bu + (uint32_t)i)));
+      #else
+                vdsl_real u = VR(0.5);
+      #endif
+                st[ns] = qa[j] + ((vdsl_real)i + u) * ds / VR(VDSL_TRANSMITTANCE_SAMPLES);
+                sm[ns] = qt[j]; ++ns;
+            }
+        }
+        vdsl_density_many(scene, &r, ns, st, sm, sv, 0, acc);
+        ns = 0;
+        for (int j = 0; j < n; ++j) {
+            vdsl_real m = VR(0);                                                          /* 3.27-3.28 */
+            for (int i = 0; i < VDSL_TRANSMITTANCE_SAMPLES; ++i) m += sv[ns++];
+            qmean[j] = m / VR(VDSL_TRANSMITTANCE_SAMPLES);
+        }
+    #endif
+        {   /* the colour samples, at the midpoints of the pieces with density */
+            vdsl_real ct[VDSL_BATCH], cv[VDSL_BATCH], crv[VDSL_BATCH][VDSL_NUM_VOLUMES];
+            int nc = 0;
+            for (int j = 0; j < n; ++j) if (qmean[j] > VR(0)) ct[nc++] = qt[j];
+            vdsl_density_many(scene, &r, nc, ct, ct, cv, crv, acc);
+            nc = 0;
+            for (int j = 0; j < n; ++j) {
+                qrho[j] = VR(0);
+                if (qmean[j] > VR(0)) {
+                    qrho[j] = cv[nc];
+                    for (int v = 0; v < VDSL_NUM_VOLUMES; ++v) qrv[j][v] = crv[nc][v];
+                    ++nc;
+                }
+            }
+        }
+  #endif
+        for (int j = 0; j < n && live; ++j)
+            live = vdsl_march_absorb(p, scene, dsm, &r, qt[j], qb[j] - qa[j], qmean[j], qrho[j],
+                                     qrv[j], &T, &tau_sum, L, acc);
+        if (n < VDSL_BATCH) break;
+    }
+    (void)rv;
+#else
     while (live && vdsl_march_next(scene, &r, &it)) {
         vdsl_real a = it.a, b = it.b;
         vdsl_real ds = b - a, tm = VR(0.5) * (a + b);
@@ -607,22 +838,10 @@ VDSL_INLINE void vdsl_march_pixel(vdsl_params_ptr p, VDSL_SCENE_DATA_T scene, vd
         vdsl_real rho = VR(0);
         if (rho_mean > VR(0)) rho = vdsl_density_m(scene, &r, VDSL_NUM_VOLUMES, tm, tm, rv, acc);
 #endif
-        if (rho_mean > VR(0)) {
-            vdsl_real tau = kappa * rho_mean * ds;
-            vdsl_real one_minus_dT = -expm1(-tau);   /* 1 - Delta T, exact for thin steps */
-#if VDSL_HAS_EMISSION || (VDSL_HAS_SCATTER && VDSL_NUM_LIGHTS > 0)
-            vdsl_real c[3];
-            vdsl_sample_color(p, scene, dsm, &r, tm, rv, rho, c, acc);
-            vdsl_real wgt = T * one_minus_dT;
-            for (int q = 0; q < 3; ++q) L[q] += c[q] * wgt;                               /* 3.23 */
-#else
-            (void)rho;
-#endif
-            T *= exp(-tau);                                                                /* 3.24 */
-            tau_sum += tau;
-            if (!(T >= thr)) break;   /* early termination */
-        }
+        if (!vdsl_march_absorb(p, scene, dsm, &r, tm, ds, rho_mean, rho, rv, &T, &tau_sum, L, acc))
+            break;    /* early termination */
     }
+#endif
     for (int q = 0; q < 3; ++q) out[q] = (float)vdsl_clean(L[q], acc);
     /* 1 - T cancels for optically thin rays (T = 0.9999999 in float: alpha 1e-7 or 0);
        T = exp(-tau_sum) up to rounding, so -expm1(-tau_sum) is the same alpha, exact */

@@ -40,6 +40,9 @@
  *                                         scene functions (default `VDSL_GLOBAL const float *`);
  *                                         must be a global pointer type in OpenCL.
  *       #define VDSL_HAS_INTERVAL_HOOK 1  optional empty-space hook, see (c).
+ *       #define VDSL_BATCH                N  density samples of one ray per scene call (C only;
+ *                                         default 1; march.c: the batched loops)
+ *       #define VDSL_HAS_DENSITY_BATCH 1  the prelude defines vdsl_scene_density_n, see (c).
  *   (b) #include "march.h"   (optional; march.c includes it anyway.  Include it first if the
  *                             scene functions need VDSL_REAL's default, vdsl_real or the
  *                             constants.)
@@ -55,6 +58,11 @@
  *       VDSL_INLINE void vdsl_scene_emission(VDSL_SCENE_DATA_T scene, int v,
  *                                            VDSL_REAL x, VDSL_REAL y, VDSL_REAL z, VDSL_REAL out[3]);
  *           emission colour c^E of volume v; required iff VDSL_HAS_EMISSION.
+ *       Optional (VDSL_HAS_DENSITY_BATCH, with VDSL_BATCH > 1), n <= VDSL_BATCH samples at once:
+ *       VDSL_INLINE void vdsl_scene_density_n(VDSL_SCENE_DATA_T scene, int v, int n,
+ *               const VDSL_REAL *x, const VDSL_REAL *y, const VDSL_REAL *z, VDSL_REAL *out);
+ *           out[j] = vdsl_scene_density(scene, v, x[j], y[j], z[j]), bit for bit (without it,
+ *           march.c calls vdsl_scene_density per sample).
  *       Optional (VDSL_HAS_INTERVAL_HOOK), per-block empty-space skipping inside a volume:
  *       VDSL_INLINE int vdsl_scene_next_interval(VDSL_SCENE_DATA_T scene, int v,
  *               const VDSL_REAL o[3], const VDSL_REAL d[3], VDSL_REAL box0, VDSL_REAL box1,

@@ -151,7 +151,8 @@ int32_t vdsl_compiled_config(int32_t *out) {
     out[0] = VDSL_NUM_VOLUMES; out[1] = VDSL_NUM_LIGHTS; out[2] = VDSL_HAS_EMISSION;
     out[3] = VDSL_HAS_SCATTER; out[4] = VDSL_PHASE; out[5] = VDSL_TRANSMITTANCE;
     out[6] = VDSL_TRANSMITTANCE_SAMPLES; out[7] = VDSL_JITTER; out[8] = (int32_t)sizeof(VDSL_REAL);
-    return 9;
+    out[9] = VDSL_BATCH;
+    return 10;
 }
 """
 
@@ -160,10 +161,12 @@ __kernel void vdsl_config_kernel(__global int *out) {
     out[0] = VDSL_NUM_VOLUMES; out[1] = VDSL_NUM_LIGHTS; out[2] = VDSL_HAS_EMISSION;
     out[3] = VDSL_HAS_SCATTER; out[4] = VDSL_PHASE; out[5] = VDSL_TRANSMITTANCE;
     out[6] = VDSL_TRANSMITTANCE_SAMPLES; out[7] = VDSL_JITTER; out[8] = (int)sizeof(VDSL_REAL);
+    out[9] = VDSL_BATCH;
 }
 """
 CONFIG_KEYS = ("num_volumes", "num_lights", "has_emission", "has_scatter", "phase",
-                "transmittance", "transmittance_samples", "jitter", "real_size")
+                "transmittance", "transmittance_samples", "jitter", "real_size",
+                "batch")   # batch: density samples per call (march.c VDSL_BATCH; 1 in OpenCL)
 
 
 def _setup_c(lib):

@@ -259,7 +259,7 @@ class CLScene(_Scene):
         buf = cl.Buffer(self.ctx, mf.WRITE_ONLY, out.nbytes)
         self.program.vdsl_config_kernel(self.queue, (1,), None, buf)
         cl.enqueue_copy(self.queue, out, buf)
-        self.config = dict(zip(CONFIG_KEYS, out[:9].tolist()))
+        self.config = dict(zip(CONFIG_KEYS, out[:len(CONFIG_KEYS)].tolist()))
         # zero parameters: light_shadow all NONE, so out[1] counts only the DSM lights the
         # prelude fixes (VDSL_LIGHT_SHADOW); more than the host's size, should the layouts differ
         zeros = np.zeros(2 * ctypes.sizeof(RenderParams), np.uint8)

@@ -15,6 +15,8 @@ from vdsl.scene.frame import frame_volumes
 from vdsl.scene.prelude import switches
 from vdsl.scene.effects import derive
 
+# samples per density call: the batch loop's vector width (8 float32 lanes on AVX2) x 2
+BATCH = 16
 _CALL = ("  VDSL_REAL p[3] = {{x, y, z}};\n"
          "  ((vdsl_llvm_fn)(uintptr_t)scene[3 * v + {slot}])(p, {out}, 1);\n")
 
@@ -29,6 +31,13 @@ def prelude(eff, precision: str, origin=(0.0, 0.0, 0.0)) -> str:
               "VDSL_INLINE VDSL_REAL vdsl_scene_density(VDSL_SCENE_DATA_T scene, int v, VDSL_REAL x,"
               " VDSL_REAL y, VDSL_REAL z) {",
               "  VDSL_REAL r[1];", _CALL.format(slot=0, out="r") + "  return r[0];", "}"]
+    # several samples of a ray per call of the batch entry (runtime_c/march.c, VDSL_BATCH)
+    lines += [f"#define VDSL_BATCH {BATCH}", "#define VDSL_HAS_DENSITY_BATCH 1",
+              "VDSL_INLINE void vdsl_scene_density_n(VDSL_SCENE_DATA_T scene, int v, int n,"
+              " const VDSL_REAL *x, const VDSL_REAL *y, const VDSL_REAL *z, VDSL_REAL *out) {",
+              "  VDSL_REAL p[3 * VDSL_BATCH];",
+              "  for (int j = 0; j < n; ++j) { p[3 * j] = x[j]; p[3 * j + 1] = y[j]; p[3 * j + 2] = z[j]; }",
+              "  ((vdsl_llvm_fn)(uintptr_t)scene[3 * v])(p, out, n);", "}"]
     for slot, name, on in ((1, "color", eff.scatter), (2, "emission", eff.emission)):
         if on:
             lines += [f"VDSL_INLINE void vdsl_scene_{name}(VDSL_SCENE_DATA_T scene, int v, VDSL_REAL x,"
