@@ -10,6 +10,8 @@ import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from vdsl.backends import BACKENDS, compile_fields
 from vdsl.backends.field import Field
 from vdsl.backends.base import PRECISIONS
@@ -37,17 +39,76 @@ class FieldStats:
 
 
 class Program:
-    def __init__(self, checked, stamper=None):
+    def __init__(self, checked, stamper=None, particle_tables=None):
         self.checked = checked
         self.filename = checked.filename
         self.source = checked.source
         self.params = dict(checked.params)
         self._lowerer = Lowerer(checked, stamper=stamper)
         self._ir: dict[str, FieldIR] = {}
+        self._values: dict[str, tuple] = {}
         self._stats: dict[str, FieldStats] = {}
         h = hashlib.sha256(self.source.encode())
         h.update(repr(sorted(self.params.items())).encode())
         self.key = h.hexdigest()[:16]
+        self._particle_tables = dict(particle_tables or {})
+        self._particle_sets: dict = {}
+        self._node_fns: dict = {}
+        if getattr(checked, "particles", None):
+            self._particle_set("numpy")      # binds children declarations: errors at load
+
+    # ---- particles (docs/particles.md) ---------------------------------------------------
+    def _particle_set(self, backend: str):
+        ps = self._particle_sets.get(backend)
+        if ps is None:
+            from vdsl.particles.build import Particles
+            precision = "float64" if backend == "numpy" else "float32"
+            ps = Particles(self.checked, self._particle_tables,
+                           lambda node: self._node_fn(node, backend, precision),
+                           lambda name, pts: self.field(name, backend, precision)(pts))
+            self._particle_sets[backend] = ps
+        return ps
+
+    def _node_fn(self, node, backend: str, precision: str):
+        """A compiled expression the children methods evaluate (f, grad f, cpt/inpt of f)."""
+        key = (id(node), backend, precision)
+        fn = self._node_fns.get(key)
+        if fn is None:
+            v = self._lowerer.value(node)
+            name = f"particles_aux{len(self._node_fns)}"
+            fir = FieldIR(name, v.kind, tuple(simplify(v.comps, simplifier())), None)
+            exe = compile_fields([fir], backend, precision)
+            ncomp = len(fir.value)
+
+            def fn(points, exe=exe, name=name, ncomp=ncomp):
+                out = np.asarray(exe.run(f"vdsl_{name}", np.ascontiguousarray(points, dtype=np.float64)),
+                                 dtype=np.float64)
+                return out[:, 0] if ncomp == 1 else out
+            self._node_fns[key] = fn
+        return fn
+
+    @property
+    def particle_names(self) -> list[str]:
+        return list(getattr(self.checked, "particles", {}) or {})
+
+    def particles(self, name: str, backend: str = "numpy", chunk: int | None = None) -> dict:
+        """The attributes of a `particles` declaration as NumPy arrays: position (N, 3), radius,
+        color (N, 3), velocity (N, 3), age, id (int64), and the rest. Children are computed on
+        first use (implicit functions by `backend`; `chunk`: guides per batch, which never
+        changes the result)."""
+        if name not in self.particle_names:
+            import difflib
+            near = difflib.get_close_matches(name, self.particle_names, n=1)
+            hint = f"; did you mean '{near[0]}'?" if near else ""
+            raise VolNameError(f"no particles named '{name}'{hint}", None, "<api>")
+        t = self._particle_set(backend).table(name, chunk)
+        return {k: v.copy() for k, v in t.items()}
+
+    def particle_summary(self, name: str) -> str:
+        """'N points: attr (kind), ...' without computing children (for vdslc check)."""
+        ps = self._particle_set("numpy")
+        kinds = ps.kinds.get(name, {})
+        return f"particles  {ps.count(name)} points: " + ", ".join(kinds)
 
     @property
     def kinds(self) -> dict[str, str]:
@@ -72,7 +133,7 @@ class Program:
         self.checked = _Prelowered(filename, source, fields)
         self.filename, self.source, self.params = filename, source, {}
         self._lowerer = self.checked
-        self._ir, self._stats = {}, {}
+        self._ir, self._values, self._stats = {}, {}, {}
         self.key = hashlib.sha256(source.encode() + filename.encode()).hexdigest()[:16]
         return self
 
@@ -86,7 +147,7 @@ class Program:
             return self._ir[name]
         v = self.lowered(name)
         rw = simplifier()
-        value = tuple(simplify(v.comps, rw))
+        value = self._value(name)
         grad_raw = None
         if v.kind in ("scalar", "sdf"):
             grad_raw = gradient(value[0])
@@ -101,6 +162,14 @@ class Program:
             count_nodes(list(value) + list(grad)) if grad is not None else None)
         return fir
 
+    def _value(self, name: str) -> tuple:
+        """The simplified components alone: compiling f(points) need not wait for grad f
+        (Prospero: the gradient and its simplification are ~1.3 s of a ~4 s cold compile)."""
+        hit = self._values.get(name)
+        if hit is None:
+            hit = self._values[name] = tuple(simplify(self.lowered(name).comps, simplifier()))
+        return hit
+
     def stats(self, name: str) -> FieldStats:
         self.ir(name)
         return self._stats[name]
@@ -110,22 +179,26 @@ class Program:
             raise ValueError(f"unknown backend {backend!r}; choose one of {', '.join(BACKENDS)}")
         if precision not in PRECISIONS:
             raise ValueError(f"unknown precision {precision!r}; choose float32 or float64")
-        fir = self.ir(name)
+        kind = self.lowered(name).kind
 
         def compiled(which: str):
-            """The value and the gradient entries compile separately, on first use."""
+            """The value and the gradient entries compile separately, on first use (and the
+            gradient is derived only then)."""
             key = (self.key, name, backend, precision, which)
             exe = _compiled.get(key)
             if exe is None:
-                part = (FieldIR(name, fir.kind, fir.value, None) if which == "value" else
-                        FieldIR(f"{name}_grad", "vector" if len(fir.grad) == 3 else "matrix", fir.grad, None))
+                if which == "value":
+                    part = FieldIR(name, kind, self._value(name), None)
+                else:
+                    grad = self.ir(name).grad
+                    part = FieldIR(f"{name}_grad", "vector" if len(grad) == 3 else "matrix", grad, None)
                 try:
                     exe = _compiled[key] = compile_fields([part], backend, precision)
                 except SymbolError as exc:
                     raise self._symbol_error(exc, name) from None
             return exe
 
-        return Field(fir, compiled, precision)
+        return Field(lambda: self.ir(name), compiled, precision, name=name, kind=kind)
 
     def emit(self, target: str = "c", field: str | None = None, precision: str = "float32") -> str:
         """Source text of the fields (or the scene's kernels); the script's path and names
@@ -193,15 +266,27 @@ class _Prelowered:
         return self._fields[name]
 
 
-def loads(text: str, name: str = "<string>", **params) -> Program:
+def loads(text: str, name: str = "<string>", particles=None, base_dir=None, **params) -> Program:
+    """A checked program. `particles`: {name: {attribute: array}} for the script's
+    `particles NAME = external()` declarations (docs/particles.md); a number there is the
+    override of a param named 'particles', as before. `base_dir`: where read("...") paths are
+    relative to (default: the script's folder when `name` is a file, else the current one)."""
     from vdsl.lang.check import check
     from vdsl.lang.parse import parse
+    if particles is not None and not hasattr(particles, "items"):
+        params["particles"], particles = particles, None
     checked = check(parse(text, filename=name), overrides={k: float(v) for k, v in params.items()})
     from vdsl.scene.stamping import stamper
-    return Program(checked, stamper=stamper)
+    tables = None
+    if checked.particles or particles:
+        from vdsl.particles.build import load_sources
+        if base_dir is None:
+            base_dir = Path(name).parent if Path(name).is_file() else Path.cwd()
+        tables = load_sources(checked, particles, Path(base_dir))
+    return Program(checked, stamper=stamper, particle_tables=tables)
 
 
-def load(path, **params) -> Program:
+def load(path, particles=None, **params) -> Program:
     p = Path(path)
     try:
         text = p.read_text()
@@ -209,7 +294,7 @@ def load(path, **params) -> Program:
         raise VolError(f"cannot read {p}: {exc.strerror or exc}", None, str(p)) from None
     except UnicodeDecodeError:
         raise VolError(f"{p} is not UTF-8 text", None, str(p)) from None
-    return loads(text, name=str(path), **params)
+    return loads(text, name=str(path), particles=particles, base_dir=p.parent, **params)
 
 
 def import_vm(path, name: str | None = None) -> Program:

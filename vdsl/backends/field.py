@@ -10,11 +10,21 @@ from vdsl.core.errors import VolKindError
 class Field:
     """A compiled field: f(points) and f.grad(points) over (N, 3) arrays."""
 
-    def __init__(self, fir: FieldIR, compiled, precision: str):
-        self.ir = fir
-        self.name, self.kind = fir.name, fir.kind
+    def __init__(self, fir, compiled, precision: str, name: str | None = None,
+                 kind: str | None = None):
+        """fir: the FieldIR, or a function giving it on first use (with name and kind given:
+        the gradient is then derived only when asked for)."""
+        self._fir = fir
+        self.name = name if name is not None else fir.name
+        self.kind = kind if kind is not None else fir.kind
         self._compiled = compiled
         self.precision = precision
+
+    @property
+    def ir(self) -> FieldIR:
+        if callable(self._fir):
+            self._fir = self._fir()
+        return self._fir
 
     @staticmethod
     def _shape(out: np.ndarray, k: int) -> np.ndarray:

@@ -40,6 +40,10 @@ def _machine():
         if not _initialised:
             llvm.initialize_native_target()
             llvm.initialize_native_asmprinter()
+            # Machine sinking moves instructions into the blocks that use them; fields are one
+            # straight-line block inside the batch loop, where it finds nothing to move, yet its
+            # register-pressure queries cost ~1 s of Prospero's ~4 s of code generation
+            llvm.set_option("vdsl", "-disable-machine-sink")
             libm = ctypes.util.find_library("m")
             if libm:
                 llvm.load_library_permanently(libm)

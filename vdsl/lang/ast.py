@@ -26,6 +26,13 @@ class Name:
 
 
 @dataclass(frozen=True)
+class String:
+    """`"text"`: a file name (read("guides.ply")); not a field."""
+    value: str
+    span: Span
+
+
+@dataclass(frozen=True)
 class Deg:
     """`E deg`: an angle in degrees (folded to radians)."""
     operand: "Expr"
@@ -85,7 +92,7 @@ class Call:
     span: Span
 
 
-Expr = Union[Number, Name, Deg, Vector, Unary, Binary, Member, Index, Call]
+Expr = Union[Number, String, Name, Deg, Vector, Unary, Binary, Member, Index, Call]
 
 
 @dataclass(frozen=True)
@@ -99,6 +106,15 @@ class Param:
 @dataclass(frozen=True)
 class Decl:
     kind: str                     # scalar | vector | matrix | color | sdf
+    name: str
+    value: Expr
+    span: Span
+    name_span: Span
+
+
+@dataclass(frozen=True)
+class ParticlesDecl:
+    """`particles NAME = SOURCE`: a set of points with attributes (docs/particles.md)."""
     name: str
     value: Expr
     span: Span
@@ -123,7 +139,7 @@ class Block:
     name_span: Span | None = None
 
 
-Item = Union[Param, Decl, Block]
+Item = Union[Param, Decl, ParticlesDecl, Block]
 
 
 @dataclass(frozen=True)

@@ -16,6 +16,8 @@ Public API (stable; the lowering code consumes exactly this):
                                         'frame' (predeclared, default 0)
         decls: dict[str, ast.Decl]      declaration order
         kinds: dict[str, str]           declared kind per declaration
+        particles: dict[str, lang.particles.ParticleDef]   `particles` declarations (their
+                                        sources; children are bound at load time, api/)
         volumes: list[Volume]; lights: list[Light]; camera: Camera | None
         render: RenderSettings          defaults when the script has no render block
         kind(expr) -> str               'scalar' 'vector' 'matrix' 'color' 'sdf' for fields;
@@ -55,6 +57,7 @@ from vdsl.lang import ast
 from vdsl.lang import kinds as K
 from vdsl.lang.fold import BadConstant, NotConstant
 from vdsl.lang.infer import RESERVED, Bound, ExprChecker, suggest
+from vdsl.lang.particles import structure as particle_structure
 from vdsl.lang.scene import SETTINGS, Volume
 from vdsl.model.scene import Camera, Light, RenderSettings
 from vdsl.lang.signatures import OPTIONAL, REQUIRED
@@ -76,6 +79,7 @@ class Checked:
         self.camera: Camera | None = camera
         self.render: RenderSettings = render
         self._ex = ex
+        self.particles: dict = {}
 
     def kind(self, expr) -> str:
         return self._ex.kinds[id(expr)]
@@ -168,6 +172,7 @@ class _Check:
         self.params: dict[str, float] = {}
         self.param_defs: dict[str, ast.Param] = {}
         self.decls: dict[str, ast.Decl] = {}
+        self.pdecls: dict[str, ast.ParticlesDecl] = {}
 
     def err(self, e: VolError) -> None:
         self.errors.append(e)
@@ -176,15 +181,19 @@ class _Check:
         override_errors = self._check_overrides()
         self._collect_names()
         ex = self.ex = ExprChecker({n: d.kind for n, d in self.decls.items()}, self.params)
+        ex.particle_names = set(self.pdecls)
         self._fold_params()
         self._check_decls()
+        particles = self._check_particles()
         scene = self._check_scene()
         for e in self.errors:
             e.located(self.p.filename, self.p.source)
         errors = self.errors + override_errors
         if errors:
             raise combine(errors)
-        return Checked(self.p, dict(self.params), self.decls, ex, *scene)
+        out = Checked(self.p, dict(self.params), self.decls, ex, *scene)
+        out.particles = particles
+        return out
 
     # ---- names -----------------------------------------------------------------------------
     def _check_overrides(self) -> list[VolError]:
@@ -207,7 +216,7 @@ class _Check:
     def _collect_names(self) -> None:
         seen: dict[str, Span] = {}
         for item in self.p.items:
-            if not isinstance(item, (ast.Param, ast.Decl)):
+            if not isinstance(item, (ast.Param, ast.Decl, ast.ParticlesDecl)):
                 continue
             n = item.name
             if n in RESERVED:
@@ -222,6 +231,8 @@ class _Check:
             seen[n] = item.span
             if isinstance(item, ast.Param):
                 self.param_defs[n] = item
+            elif isinstance(item, ast.ParticlesDecl):
+                self.pdecls[n] = item
             else:
                 self.decls[n] = item
         for n in self.param_defs:
@@ -309,6 +320,19 @@ class _Check:
                                 d.value.span)
         return VolKindError(f"'{d.name}' is declared {d.kind} but its value is {_a(k)}",
                             d.value.span)
+
+    # ---- particles -------------------------------------------------------------------------
+    def _check_particles(self) -> dict:
+        defs = {}
+        for n, d in self.pdecls.items():
+            try:
+                defs[n] = particle_structure(d, self.ex, self.pdecls)
+            except VolError as e:
+                self.err(e)
+        deps = {n: [d.guides] if d.guides in defs else [] for n, d in defs.items()}
+        _, cycles = _order(list(defs), deps)
+        bad = self._report_cycles(cycles, {n: self.pdecls[n] for n in defs}, "particles")
+        return {n: d for n, d in defs.items() if n not in bad}
 
     # ---- scene -----------------------------------------------------------------------------
     def _settings(self, b: ast.Block):
@@ -427,6 +451,8 @@ def describe(checked: Checked) -> list[tuple[str, str]]:
             out.append((item.name, "param"))
         elif isinstance(item, ast.Decl):
             out.append((item.name, item.kind))
+        elif isinstance(item, ast.ParticlesDecl):
+            out.append((item.name, "particles"))
         else:
             out.append((item.name or item.type, item.type))
     return out

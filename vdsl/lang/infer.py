@@ -79,6 +79,7 @@ class ExprChecker:
         self.consts: dict[int, object] = {}
         self.demoted: dict[int, tuple[str, Span]] = {}
         self.keep: list = []          # synthesised nodes, kept alive for the id() keys
+        self.particle_names: set[str] = set()   # `particles` declarations: not fields
 
     # ---- constants -------------------------------------------------------------------------
     def _lookup(self, node: ast.Name):
@@ -129,8 +130,17 @@ class ExprChecker:
             raise VolValueError(f"the number {e.text} is too large", e.span)
         return "scalar"
 
+    def _string(self, e: ast.String) -> str:
+        raise VolKindError('text in quotes is only valid as a file name: read("guides.ply")', e.span)
+
+    def _particles(self, n: str, span: Span) -> None:
+        if n in self.particle_names and n not in self.decl_kinds:
+            raise VolKindError(f"'{n}' is a particles set, not a field (its points are used by "
+                               "children(...) and prog.particles)", span)
+
     def _name(self, e: ast.Name) -> str:
         n = e.id
+        self._particles(n, e.span)
         if n in self.decl_kinds:
             self.resolved[id(e)] = ("decl", n)
             return self.decl_kinds[n]
@@ -219,6 +229,7 @@ class ExprChecker:
 
     def _call(self, e: ast.Call) -> str:
         n = e.callee.id
+        self._particles(n, e.callee.span)
         if n in self.decl_kinds:
             return self._compose(e)
         if n in self.params:

@@ -14,7 +14,7 @@ from lark.exceptions import LarkError, UnexpectedInput, VisitError
 from vdsl.core.errors import Span, VolError, VolSyntaxError
 from vdsl.lang import ast
 from vdsl.lang.grammar import parser
-from vdsl.lang.syntax import friendly
+from vdsl.lang.syntax import friendly, unknown_kind
 
 MAX_DEPTH = 200
 
@@ -41,8 +41,19 @@ class ToAst(Transformer_NonRecursive):
     def decl(self, meta, c):
         return ast.Decl(str(c[0]), str(c[1]), c[2], _span(meta), _tspan(c[1]))
 
+    def pdecl(self, meta, c):
+        if str(c[0]) != "particles":
+            raise VolSyntaxError(unknown_kind(str(c[0])), _tspan(c[0]))
+        return ast.ParticlesDecl(str(c[1]), c[2], _span(meta), _tspan(c[1]))
+
+    def string(self, meta, c):
+        return ast.String(str(c[0])[1:-1], _span(meta))
+
     def kind(self, meta, c):
         return str(c[0])
+
+    def arg_name(self, meta, c):
+        return c[0]
 
     def setting_name(self, meta, c):
         return c[0]
@@ -92,6 +103,9 @@ class ToAst(Transformer_NonRecursive):
 
     def number(self, meta, c):
         return ast.Number(float(c[0]), str(c[0]), _span(meta))
+
+    def color_name(self, meta, c):
+        return ast.Name("color", _span(meta))
 
     def name(self, meta, c):
         return ast.Name(str(c[0]), _span(meta))

@@ -22,6 +22,13 @@ _LITERAL = {"EQUAL": "=", "LPAR": "(", "RPAR": ")", "LSQB": "[", "RSQB": "]", "L
             "SLASH": "/", "AT": "@", "CIRCUMFLEX": "^"}
 
 
+def unknown_kind(word: str) -> str:
+    close = difflib.get_close_matches(word, KINDS + ("particles",), n=1)
+    hint = f" (did you mean '{close[0]}'?)" if close else \
+        " (kinds: scalar, vector, matrix, color, sdf, particles)"
+    return f"unknown declaration kind '{word}'{hint}"
+
+
 def describe_token(tok: Token) -> str:
     t = tok.type
     if t == "$END":
@@ -32,6 +39,8 @@ def describe_token(tok: Token) -> str:
         return f"name '{tok.value}'"
     if t == "NUMBER":
         return f"number {tok.value}"
+    if t == "STRING":
+        return f"text {tok.value}"
     return f"'{tok.value}'"
 
 
@@ -96,7 +105,8 @@ def friendly(e: UnexpectedInput, text: str, filename: str) -> VolSyntaxError:
 def _explain(e: UnexpectedInput, text: str) -> tuple[str, Span]:
     if isinstance(e, UnexpectedCharacters):
         ch = text[e.pos_in_stream] if 0 <= e.pos_in_stream < len(text) else "?"
-        hint = " (strings are not part of the language)" if ch in "\"'" else ""
+        hint = {"'": " (file names take double quotes: read(\"guides.ply\"))",
+                '"': " (text in quotes ends on the same line)"}.get(ch, "")
         return f"unexpected character {ch!r}{hint}", Span(e.line, e.column, e.line, e.column + 1)
     if not isinstance(e, UnexpectedToken):
         return "cannot parse this", Span(max(1, getattr(e, "line", 1) or 1),
@@ -121,14 +131,18 @@ def _explain(e: UnexpectedInput, text: str) -> tuple[str, Span]:
     if tok.type == "NAME" and (prev is None or prev.type == "_SEP") and expected & _STATEMENT_KEYWORDS:
         nxt = _next_token(text, tok)
         if nxt is not None and nxt.type == "NAME":
-            close = difflib.get_close_matches(tok.value, KINDS, n=1)
-            hint = f" (did you mean '{close[0]}'?)" if close else \
-                " (kinds: scalar, vector, matrix, color, sdf)"
-            return f"unknown declaration kind '{tok.value}'{hint}", here
+            return unknown_kind(tok.value), here
         if nxt is not None and nxt.type == "EQUAL":
             return (f"a declaration needs a kind: write 'scalar {tok.value} = ...' "
                     "(kinds: scalar, vector, matrix, color, sdf), or 'param "
                     f"{tok.value} = ...' for a constant"), here
+    if tok.type == "EQUAL" and prev is not None and prev.type == "NAME" and \
+            (len(before) < 2 or before[-2].type == "_SEP"):
+        # `ball = ...`: a NAME at the start of a statement parses as the kind word of
+        # `particles NAME = ...`, so the '=' is where it fails
+        return (f"a declaration needs a kind: write 'scalar {prev.value} = ...' "
+                "(kinds: scalar, vector, matrix, color, sdf), or 'param "
+                f"{prev.value} = ...' for a constant"), _at(prev)
     if expected == {"NAME", "LBRACE"} and prev is not None:
         return f"expected '{{' after '{prev.value}', got {describe_token(tok)}", here
     if expected == {"NAME"}:
