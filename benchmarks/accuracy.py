@@ -617,6 +617,32 @@ class Study:
                     f"{scene}: backend {be} differs from C by {d:.3g} > {self.BACKEND_TOL}")
         self.log("backend study")
 
+    # -- 8b. empty-space skipping: time and samples; the image must not move ---------------
+    SKIP_CELLS = (8, 16, 32, 64)
+
+    def skip_study(self):
+        """Skipping off, then on at several grid resolutions (scene/skipping.py): the images
+        are compared with skipping off, which they must equal bit for bit (docs/marcher.md
+        §3), and with the scene's reference."""
+        from vdsl.scene.skipping import with_skipping
+        for scene in ("quad_box",) if self.quick else ("quad_box", "cloud"):
+            text = self.text(scene)
+            base = vdsl.loads(text)
+            ref = self.scene_ref(scene)
+            off = None
+            for cells in (None,) + (self.SKIP_CELLS[:2] if self.quick else self.SKIP_CELLS):
+                prog = with_skipping(base, cells is not None, cells or 32)
+                case = self.case_from(prog, text, ("skip", cells))
+                img, times, s = self.timed(case)
+                samples = case.scene.render(case.camera, case.vols, case.lights, s,
+                                            scene_data=case.data, report=False).stats.samples
+                off = img if off is None else off
+                self.row("skip", scene, "skip cells", cells or "off", case, s,
+                         "converged" if scene == "cloud" else "closed form", img, ref, times,
+                         samples=samples, same_as_off=int(np.array_equal(img, off)))
+                assert np.array_equal(img, off), f"{scene}: skipping changed the image"
+        self.log("skip study")
+
     # -- 9. the presets ----------------------------------------------------------------------
     PRESET_SCENES = ("quad_box", "uniform_sphere", "cloud")
 
@@ -650,7 +676,7 @@ class Study:
         self.log(f"cloud reference: step {self.notes['cloud_ref']['step']:g}")
         for f in (self.step_study, self.samples_study, self.jitter_study, self.threshold_study, self.interp_study,
                   self.fd_study, self.dsm_study, self.precision_study, self.backend_study,
-                  self.preset_study):
+                  self.skip_study, self.preset_study):
             f()
         self.notes["total_seconds"] = time.perf_counter() - self.t0
         self.notes["loadavg"] = os.getloadavg()

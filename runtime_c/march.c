@@ -341,7 +341,7 @@ VDSL_INLINE void vdsl_march_begin(vdsl_march_it *it, vdsl_real t0, vdsl_real t_e
    to the lattice points around it, but never before the search start it->t nor past t_end or
    the boxes holding its ends (those limits are piece ends of the hook-free march too), its
    pieces are exactly pieces of the march without the hook: skipping changes no sample
-   position, and where the hook's gaps hold no density, no value (docs/marcher.md §5). */
+   position, and where the hook's gaps hold no density, no value (docs/marcher.md §3). */
 VDSL_INLINE void vdsl_snap_segment(const vdsl_ray_iv *r, const vdsl_march_it *it,
                                    vdsl_real *s0, vdsl_real *s1) {
     vdsl_real lo = *s0, hi = *s1, blo = lo, bhi = hi;

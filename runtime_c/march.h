@@ -72,6 +72,10 @@
  *           possibly non-zero density of volume v with b > t STRICTLY and box0 <= a <= b <= box1
  *           (a may be < t), or 0 if there is none.  The default (no hook) returns [box0, box1]
  *           when box1 > t.  Strictness of b > t is what makes the segment loop terminate.
+ *           With a hook, march.c widens each segment to the lattice points around it
+ *           (vdsl_snap_segment), so a hook whose gaps hold no density changes no pixel.
+ *           vdsl/scene/skipping.py generates one (runtime_c/skip.h: a DDA through interval-
+ *           bounded occupancy cells) for scenes compiled by prelude_and_data.
  *   Where volumes overlap their densities add and their colours mix in proportion to density.
  *
  * ------------------------------------------------------------------------------------------

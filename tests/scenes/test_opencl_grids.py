@@ -75,7 +75,8 @@ def test_two_grids_reach_their_own_volumes():
     # the scene buffer holds both grids, each once, each array 16-byte aligned
     scene, _ = compile_scene(prog, "opencl")
     offsets, total = gridref.cl_layout(list(_scene_grids(scene.source)))
-    assert len(offsets) == 2 and scene.scene_data.nbytes == total
+    # (the empty-space grids of scene/skipping.py follow them: past `total`)
+    assert len(offsets) == 2 and scene.scene_data.nbytes >= total
     assert all(o % gridref.SCENE_ALIGN == 0 for offs in offsets.values() for o in offs)
     # uploaded once: the read-only buffer's device copy is kept for the next render
     assert not scene.scene_data.flags.writeable and scene._scene_kept[0] is scene.scene_data
@@ -116,5 +117,7 @@ def test_float64_scene_reads_the_float32_grid():
 
 
 def test_a_scene_without_grids_has_no_scene_data():
-    scene, _ = compile_scene(vdsl.load(ROOT / "examples" / "sphere.vol"), "opencl")
+    from vdsl.scene.skipping import with_skipping   # skipping's grids would be scene data
+    prog = with_skipping(vdsl.load(ROOT / "examples" / "sphere.vol"), False)
+    scene, _ = compile_scene(prog, "opencl")
     assert getattr(scene, "scene_data", None) is None

@@ -21,7 +21,7 @@ from vdsl.runtime import march as M
 from vdsl.runtime.abi import DSM_BLOCK, RenderStats, make_params
 from vdsl.runtime.dsm import dsm_block_dims, dsm_lights, dsm_stats
 from vdsl.scene.frame import frame_volumes, objects_to_frame, scene_origin
-from vdsl.scene.prelude import prelude, prelude_and_data
+from vdsl.scene.prelude import prelude_and_data
 from vdsl.scene.volumes import volume_boxes
 
 _scenes: dict[tuple, object] = {}
@@ -82,10 +82,13 @@ def compile_scene(prog, backend: str = "c", precision: str = "float32", threads:
         return hit
     if backend == "c":
         from vdsl.backends.c import bind_grids
-        text, eff = prelude(prog, "c", precision)
+        text, eff, data = prelude_and_data(prog, "c", precision)   # data: the skip grids
         scene = M.compile_scene(text, "c", origin=scene_origin(prog),
                                 threads=threads or os.cpu_count() or 2)
         bind_grids(scene.lib)
+        if data is not None:
+            data.flags.writeable = False
+            scene.scene_data = data
     elif backend == "opencl":
         # the marcher's kernels pass one scene-data buffer: the grids the fields read, packed
         text, eff, data = prelude_and_data(prog, "opencl", precision)

@@ -14,6 +14,7 @@ from vdsl.runtime import march as M
 from vdsl.scene.frame import frame_volumes
 from vdsl.scene.prelude import switches
 from vdsl.scene.effects import derive
+from vdsl.scene.skipping import hook_source as skip_hook_source, pack as pack_grids, scene_grids
 
 # samples per density call: the batch loop's vector width (8 float32 lanes on AVX2) x 2
 BATCH = 16
@@ -21,11 +22,15 @@ _CALL = ("  VDSL_REAL p[3] = {{x, y, z}};\n"
          "  ((vdsl_llvm_fn)(uintptr_t)scene[3 * v + {slot}])(p, {out}, 1);\n")
 
 
-def prelude(eff, precision: str, origin=(0.0, 0.0, 0.0)) -> str:
+def prelude(eff, precision: str, origin=(0.0, 0.0, 0.0), skip_offsets=None) -> str:
+    """skip_offsets: float-word offsets of the volumes' skip grids in the scene data (after
+    the function table; scene/skipping.py), or None for no skipping."""
     lines = ["/* Scene prelude for the LLVM backend: fields are called through pointers */",
              "#define VDSL_SCENE_DATA_T const uint64_t *"]
     lines += [f"#define VDSL_SCENE_ORIGIN_{a} {float(c)!r}" for a, c in zip("XYZ", origin)]
     lines += switches(eff, precision)
+    if skip_offsets is not None:
+        lines.append("#define VDSL_HAS_INTERVAL_HOOK 1")
     lines += ['#include "march.h"',
               "typedef void (*vdsl_llvm_fn)(const VDSL_REAL *xyz, VDSL_REAL *out, int64_t n);",
               "VDSL_INLINE VDSL_REAL vdsl_scene_density(VDSL_SCENE_DATA_T scene, int v, VDSL_REAL x,"
@@ -43,6 +48,8 @@ def prelude(eff, precision: str, origin=(0.0, 0.0, 0.0)) -> str:
             lines += [f"VDSL_INLINE void vdsl_scene_{name}(VDSL_SCENE_DATA_T scene, int v, VDSL_REAL x,"
                       " VDSL_REAL y, VDSL_REAL z, VDSL_REAL out[3]) {",
                       _CALL.format(slot=slot, out="out"), "}"]
+    if skip_offsets is not None:
+        lines.append(skip_hook_source(skip_offsets))
     return "\n".join(lines) + "\n"
 
 
@@ -64,7 +71,14 @@ def compile_llvm_scene(prog, precision: str, threads: int):
         table[3 * i + 1] = lib.engine.get_function_address(f"vdsl_vol{i}_color_batch")
         table[3 * i + 2] = (lib.engine.get_function_address(f"vdsl_vol{i}_emission_batch")
                             if emi is not None else lib.engine.get_function_address("vdsl_zero_batch"))
-    scene = M.compile_scene(prelude(eff, precision, origin), "c", origin=origin, threads=threads)
+    grids = scene_grids(prog, vols, origin)
+    offs = None
+    if grids is not None and any(g is not None for g in grids):
+        # the skip grids' words follow the table in the same buffer (viewed as uint64)
+        offs, words = pack_grids(grids, 2 * table.size)
+        words = np.concatenate([words, np.zeros(words.size % 2, np.float32)])
+        table = np.concatenate([table, words.view(np.uint64)])
+    scene = M.compile_scene(prelude(eff, precision, origin, offs), "c", origin=origin, threads=threads)
     scene._llvm = lib            # keeps the machine code alive as long as the scene
     scene.scene_data = table
     return scene, eff

@@ -13,11 +13,14 @@ functions hand the point functions pointers into it (`prelude_and_data`).
 """
 from __future__ import annotations
 
+import numpy as np
+
 from vdsl.codegen.cstyle import DIALECTS, grid_ids, helpers_for, render_point
 from vdsl.codegen.ssa import linearise
 from vdsl.codegen.text import c_comment
 from vdsl.ir import gridref
 from vdsl.runtime.abi import PHASE, SHADOW, TRANSMITTANCE
+from vdsl.scene import skipping
 from vdsl.scene.effects import Effects, derive
 from vdsl.scene.frame import frame_volumes
 
@@ -84,8 +87,10 @@ def prelude(program, target: str = "c", precision: str = "float32") -> tuple[str
 
 def prelude_and_data(program, target: str = "c", precision: str = "float32"):
     """(prelude, effects, scene data): the scene data is the float32 buffer of the grids an
-    OpenCL prelude reads (gridref.cl_pack), to be passed as the marcher's scene-data argument;
-    None where there is none (C, or no grids)."""
+    OpenCL prelude reads (gridref.cl_pack) followed by the volumes' empty-space grids
+    (scene/skipping.py; unless skipping is off for the program), to be passed as the marcher's
+    scene-data argument; None where there is none. `prelude` alone has no skipping (its
+    callers pass no scene data)."""
     return _generate(program, target, precision, pack=True)
 
 
@@ -100,6 +105,11 @@ def _generate(program, target: str, precision: str, pack: bool):
     parts.append("#define VDSL_SCENE_ORIGIN_X %r\n#define VDSL_SCENE_ORIGIN_Y %r\n"
                  "#define VDSL_SCENE_ORIGIN_Z %r" % tuple(float(c) for c in origin))
     parts += switches(eff, precision)
+    grids = skipping.scene_grids(program, vols, origin) if pack else None
+    if grids is not None and any(g is not None for g in grids):
+        parts.append("#define VDSL_HAS_INTERVAL_HOOK 1")
+    else:
+        grids = None
     parts.append('#include "march.h"')
     entries = []
     for i, (dens, col, emi) in enumerate(vols):
@@ -139,4 +149,11 @@ def _generate(program, target: str, precision: str, pack: bool):
         parts.append(f"/* Scene data: {len(offsets)} grid(s) packed at these byte offsets (header, "
                      f"index, data): {offsets} */")
     data = gridref.cl_pack(gids) if pack and gids else None
+    if grids is not None:
+        # the skip grids after the stamped grids, at word offsets fixed here (runtime_c/skip.h)
+        base = 0 if data is None else data.size
+        woffs, words = skipping.pack(grids, base)
+        data = words if data is None else np.concatenate([data, words])
+        parts.append(f"/* Empty-space grids (scene/skipping.py) at scene-data words {woffs} */")
+        parts.append(skipping.hook_source(woffs))
     return "\n".join(parts) + "\n", eff, data

@@ -23,6 +23,7 @@ import hashlib
 from dataclasses import dataclass
 
 from vdsl.model import values as V
+from vdsl.scene.skipping import SkipOptions
 
 
 @dataclass(frozen=True)
@@ -35,12 +36,16 @@ class Preset:
     dsm_voxel_scale: float      # dsm voxel = script's dsm voxel * dsm_voxel_scale
     precision: str | None = None  # None: the script's (or the backend default, float32)
     doc: str = ""
+    skip: bool = True           # empty-space skipping (scene/skipping.py): exact where it
+    skip_cells: int = 32        # proves density 0, so on in every preset; cells per box axis
 
     def describe(self) -> str:
         return (f"step x{self.step_scale:g}, transmittance {self.transmittance}, "
                 f"jitter {'on' if self.jitter else 'off'}, threshold {self.threshold:g}, "
                 f"dsm voxel x{self.dsm_voxel_scale:g}"
-                + (f", {self.precision}" if self.precision else ""))
+                + (f", {self.precision}" if self.precision else "")
+                + ("" if self.skip else ", no skipping")
+                + (f", skip cells {self.skip_cells}" if self.skip and self.skip_cells != 32 else ""))
 
 
 PRESETS: dict[str, Preset] = {
@@ -106,4 +111,5 @@ def apply_quality(prog, quality: str | Preset | None):
     new.checked = checked
     new.key = hashlib.sha256(f"{prog.key}|quality|{p!r}".encode()).hexdigest()[:16]
     new.quality = p.name
+    new.skip_options = SkipOptions(p.skip, p.skip_cells)
     return new
