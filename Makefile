@@ -6,7 +6,7 @@ STAMP   := $(VENV)/.installed
 EXAMPLE ?= examples/default.vol
 NAME    := $(basename $(notdir $(EXAMPLE)))
 
-.PHONY: render test venv gallery bench clean
+.PHONY: render test venv gallery bench peers clean
 
 $(STAMP): pyproject.toml
 	test -x $(VPY) || $(PY) -m venv $(VENV)
@@ -34,6 +34,19 @@ gallery: $(STAMP)
 
 bench: $(STAMP)
 	$(VENV)/bin/vdslc bench fields -o out/bench
+
+# Peer programs the benchmarks compare against (benchmarks/peers/): OpenVDB from Debian
+# (libopenvdb-dev; its headers need boost), installed with apt-get when missing (as root, or
+# through sudo where there is one), then built into out/peers/.
+PEER_PKGS := libopenvdb-dev libboost-dev libtbb-dev g++
+peers:
+	@if [ ! -f /usr/include/openvdb/openvdb.h ] || [ ! -d /usr/include/boost/numeric ]; then \
+	  SUDO=$$(command -v sudo >/dev/null 2>&1 && [ "$$(id -u)" != 0 ] && echo sudo); \
+	  $$SUDO apt-get update && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y \
+	    --no-install-recommends $(PEER_PKGS); fi
+	mkdir -p out/peers
+	g++ -O3 -std=c++17 -march=native benchmarks/peers/vdb_particles.cpp \
+	  -o out/peers/vdb_particles -lopenvdb -ltbb -lImath -lpthread
 
 clean:
 	rm -rf out build dist *.egg-info

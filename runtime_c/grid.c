@@ -1,5 +1,6 @@
 /* Host-side grid implementation (C99, libm only). See grid.h and docs/grids.md. */
 #include "grid.h"
+#include "particles.h"
 
 #include <stdlib.h>
 #include <string.h>
@@ -232,6 +233,14 @@ static int32_t block_get(vdsl_grid *g, int64_t bi, int64_t bj, int64_t bk, int a
     g->index[slot] = b;
     return b;
 }
+
+/* For particles.c (particle stamping commits its regions through the same allocator). */
+int32_t vdsl_grid_block_find(vdsl_grid *g, int64_t bi, int64_t bj, int64_t bk, int alloc, int *err)
+{
+    return block_get(g, bi, bj, bk, alloc, err);
+}
+
+void vdsl_grid_count_replaced(int64_t n) { g_nonfinite_replaced += n; }
 
 int vdsl_grid_set(vdsl_grid *g, int64_t i, int64_t j, int64_t k, const vdsl_grid_real *value)
 {

@@ -16,7 +16,7 @@ rgb mat stamp""".split()
 
 TYPES = {"scalar", "sdf", "vector", "color", "matrix", "any", "number", "int", "vector3", "color3",
          "bool", "number|vector3", "grid", "aabb", "blend", "phase", "transmittance", "shadow",
-         "precision", "scalar|vector", "scalar|color", "scalar|vector|color"}
+         "precision", "scalar|vector", "scalar|color", "scalar|vector|color", "particles", "attribute"}
 
 
 def test_every_contract_form_exists():

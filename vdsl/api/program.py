@@ -56,6 +56,7 @@ class Program:
         self._node_fns: dict = {}
         if getattr(checked, "particles", None):
             self._particle_set("numpy")      # binds children declarations: errors at load
+            self._lowerer.particle_table = lambda name: self._particle_set("numpy").table(name, None)
 
     # ---- particles (docs/particles.md) ---------------------------------------------------
     def _particle_set(self, backend: str):

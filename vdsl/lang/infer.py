@@ -380,6 +380,18 @@ class ExprChecker:
         t = p.type
         if t in CONTEXT_TYPES:
             return self._context(t, e, where)
+        if t == "particles":
+            if not isinstance(e, ast.Name) or e.id not in self.particle_names:
+                raise VolKindError(f"{where} must name a particles declaration"
+                                   + (suggest(e.id, self.particle_names) if isinstance(e, ast.Name) else ""),
+                                   e.span)
+            return e.id
+        if t == "attribute":
+            # a particle attribute (its name; the stamper checks it against the loaded set) or a
+            # constant number
+            if isinstance(e, ast.Name) and e.id not in self.params and e.id not in self.decl_kinds:
+                return e
+            return float(self._const_value(P(p.name, "number"), e, where, self.infer(e)))
         k = self.infer(e)
         if is_field_type(t):
             if not K.accepts(t, k):
@@ -459,8 +471,23 @@ class ExprChecker:
         return self._make(t, name, args, e)
 
     def _make(self, t: str, name: str, a: dict, e):
+        if t == "grid" and name == "frustum":
+            res = a["res"]
+            if not all(r == int(r) and 1 <= r <= 65536 for r in res):
+                raise VolValueError(f"frustum() res must be three whole numbers in [1, 65536], "
+                                    f"got {_show(res)}", e.span)
+            if not a["near"] < a["far"]:
+                raise VolValueError(f"frustum() needs near < far, got {_show(a['near'])} and "
+                                    f"{_show(a['far'])}", e.span)
+            block = a["block"]
+            if block & (block - 1) or not 2 <= block <= 32:
+                raise VolValueError(f"frustum() block must be a power of two in [2, 32], got {block}",
+                                    e.span)
+            return V.GridSpec("frustum", 1.0, block, a["levels"], tuple(int(r) for r in res),
+                              a["near"], a["far"], a["eye"], a["look_at"], a["up"], a["fov"],
+                              a["aspect"], span=e.span)
         if t == "grid":
-            return V.GridSpec(name, a["voxel"], a.get("block", 8), a.get("levels", 1))
+            return V.GridSpec(name, a["voxel"], a.get("block", 8), a.get("levels", 1), span=e.span)
         if t == "aabb":
             if not all(lo < hi for lo, hi in zip(a["lo"], a["hi"])):
                 raise VolValueError(f"aabb(lo, hi) needs lo < hi in every component, got "

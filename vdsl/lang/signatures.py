@@ -7,6 +7,8 @@ Parameter types:
                 'color3' (a constant color, e.g. rgb(1, 1, 1) * 10), 'bool', 'number|vector3'
   contextual    'grid' 'aabb' 'blend' 'phase' 'transmittance' 'shadow' 'precision'
                 (built by the words and constructors in CONTEXT below)
+  names         'particles' (a particles declaration), 'attribute' (a particle attribute's
+                name, checked when the particles are loaded, or a constant number)
 Defaults: REQUIRED, OPTIONAL (absent -> None), a python value, or for field-typed parameters
 source text (FieldDefault) that the checker parses and checks like user text.
 Result: a kind, or one of the rules 'transform', 'grad', 'same', 'stamp' (see check.py).
@@ -241,8 +243,21 @@ _LIST = [
                           P("bounds", "aabb", OPTIONAL), P("blend", "blend", V.Blend("add")),
                           P("interp", "int", 1, ge(1, 4), doc="interpolation order N: 2N points per axis (1 = trilinear, eqs. 4.9-4.18)"),
                           P("fd_order", "int", 1, ge(1, 8),
-                            doc="finite-difference order N: 2N points per axis (eqs. 4.21-4.28)")], "stamp",
-       "samples f onto a grid and interpolates it back (a gridded field)", "4.6, algorithm 3; eqs. 4.18, 4.28"),
+                            doc="finite-difference order N: 2N points per axis (eqs. 4.21-4.28)"),
+                          P("particles", "particles", OPTIONAL,
+                            doc="one instance of f per particle, f in the particle's frame (docs/particles.md)"),
+                          P("scale", "attribute", OPTIONAL, doc="per-particle scale s: f(x / s) (default radius)"),
+                          P("orient", "attribute", OPTIONAL,
+                            doc="a vector attribute: rotation axis * angle (radians)"),
+                          P("weight", "attribute", OPTIONAL, doc="per-particle value weight (default 1)"),
+                          P("band", "number", OPTIONAL, gt(0),
+                            doc="narrow band: write only |value| < band voxels"),
+                          P("splat", "bool", False,
+                            doc="spread weight * f(0) over the 8 samples around each particle (trilinear)")],
+       "stamp",
+       "samples f onto a grid and interpolates it back (a gridded field); with particles, one "
+       "instance of f per particle, moved, scaled, rotated and weighted by its attributes",
+       "4.6, algorithms 3-4; eqs. 4.18, 4.28"),
 ]
 
 FORMS: dict[str, Form] = {f.name: f for f in _LIST}
@@ -258,6 +273,14 @@ for _form in [
     _c("grid", "sparse", [P("voxel", "number", 0.05, gt(0)), P("block", "int", 8, ge(1, 64)),
                           P("levels", "int", 1, ge(1, 2))], "sparse block grid", "4.2, appendix B"),
     _c("grid", "dense", [P("voxel", "number", 0.05, gt(0))], "full grid", "4.1"),
+    _c("grid", "frustum", [P("res", "vector3", (128.0, 128.0, 128.0)), P("near", "number", 0.1, gt(0)),
+                           P("far", "number", 10.0, gt(0)), P("eye", "vector3", OPTIONAL),
+                           P("look_at", "vector3", OPTIONAL), P("up", "vector3", (0.0, 1.0, 0.0), Range(nonzero=True)),
+                           P("fov", "number", OPTIONAL, Range(0, math.pi, True, True, unit="deg")),
+                           P("aspect", "number", OPTIONAL, gt(0)), P("block", "int", 8, ge(1, 64)),
+                           P("levels", "int", 2, ge(0, 2))],
+       "grid of res cells in a camera's frustum (eye, look_at, fov: the scene camera's if not "
+       "given; levels 0 dense, 1-2 sparse)", "4.3, eqs. 4.3-4.6"),
     _c("aabb", "aabb", [P("lo", "vector3"), P("hi", "vector3")], "axis-aligned box lo..hi", "3.5"),
     _c("blend", "add", [], "add to the grid value", "4.6"),
     _c("blend", "replace", [], "replace the grid value", "4.6"),
@@ -286,10 +309,11 @@ for _form in [
 
 CONTEXT_TYPES = frozenset(CONTEXT)
 CONSTANT_TYPES = frozenset({"number", "int", "vector3", "color3", "bool", "number|vector3"})
+NAME_TYPES = frozenset({"particles", "attribute"})
 
 
 def is_field_type(t: str) -> bool:
-    return t not in CONSTANT_TYPES and t not in CONTEXT_TYPES
+    return t not in CONSTANT_TYPES and t not in CONTEXT_TYPES and t not in NAME_TYPES
 
 
 def forms_markdown() -> str:

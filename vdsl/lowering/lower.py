@@ -20,6 +20,7 @@ class Lowerer:
         self.memo: dict[int, FieldValue] = {}
         self.decls: dict[str, FieldValue] = {}
         self.stamper = stamper  # builds gridded fields (vdsl/scene/stamping.py); None: stamp is an error
+        self.particle_table = None  # name -> attribute table, set by the program (stamp(particles=))
 
     # -- entry points ---------------------------------------------------------------------
     def field(self, name: str) -> FieldValue:

@@ -63,6 +63,19 @@ def frustum_struct(double: bool):
     return Frustum
 
 
+def particle_stamp_struct(double: bool):
+    R = _real(double)
+
+    class ParticleStamp(C.Structure):
+        _fields_ = [("n", C.c_int64), ("pos", C.POINTER(R)), ("rot", C.POINTER(R)),
+                    ("scale", C.POINTER(R)), ("weight", C.POINTER(R)),
+                    ("support_lo", R * 3), ("support_hi", R * 3), ("pad", R),
+                    ("value_power", R), ("band", R), ("alpha", R), ("value_scale", R),
+                    ("blend", C.c_int32), ("splat", C.c_int32), ("threads", C.c_int32),
+                    ("pad0", C.c_int32)]
+    return ParticleStamp
+
+
 def batch_fn_type(double: bool = False):
     """ctypes type of vdsl_batch_fn: void (*)(int64_t n, const float *xyz, float *out)."""
     R = _real(double)
@@ -81,7 +94,8 @@ def library(double: bool = False) -> C.CDLL:
     if lib is not None:
         return lib
     rt = runtime_dir()
-    lib = load_library({"grid.c": (rt / "grid.c").read_text()},
+    lib = load_library({"grid.c": (rt / "grid.c").read_text(),
+                        "particles.c": (rt / "particles.c").read_text()},
                        name="vdsl_grid64" if double else "vdsl_grid", include_dirs=[rt],
                        extra_flags=["-DVDSL_GRID_DOUBLE"] if double else [])
     R = _real(double)
@@ -112,6 +126,8 @@ def library(double: bool = False) -> C.CDLL:
         "vdsl_grid_index_ptr": (P(I32), [VP]),
         "vdsl_grid_data_ptr": (RP, [VP]),
         "vdsl_grid_block_coords_ptr": (P(I32), [VP]),
+        "vdsl_particles_stamp": (C.c_int, [VP, VP, VP, VP, P(I64)]),
+        "vdsl_particle_stamp_size": (I64, []),
     }
     for name, (res, args) in sigs.items():
         f = getattr(lib, name)
@@ -119,6 +135,7 @@ def library(double: bool = False) -> C.CDLL:
         f.argtypes = args
     assert lib.vdsl_grid_header_size() == C.sizeof(header_struct(double)), "header layout"
     assert lib.vdsl_grid_frustum_size() == C.sizeof(frustum_struct(double)), "frustum layout"
+    assert lib.vdsl_particle_stamp_size() == C.sizeof(particle_stamp_struct(double)), "stamp layout"
     _libs[double] = lib
     return lib
 
@@ -437,6 +454,63 @@ class Grid:
             raise MemoryError("stamp: out of memory")
         if r != 0:
             raise ValueError(f"stamp failed ({r})")
+
+    def stamp_particles(self, template, positions, *, scale=None, rotation=None, weight=None,
+                        support=((-1.0,) * 3, (1.0,) * 3), pad: float = 0.0, sdf: bool = False,
+                        band: float = 0.0, blend: str = "add", alpha: float = 0.5,
+                        splat: bool = False, amount: float = 1.0, threads: int | None = None) -> dict:
+        """Stamp one template per particle (seed 4.6; runtime_c/particles.h): at every sample x
+        in particle i's bound, g = blend(g, w_i s_i^(1 if sdf) T(R_i^T (x - p_i) / s_i)),
+        particles in index order. template: as for stamp() (address, ctypes or Python);
+        positions (n,3); scale (n,) or None; rotation (n,3,3) local->world or None; weight
+        (n,) or None; support: the local box outside which T leaves the grid unchanged; pad: a
+        world distance added around each bound; band > 0: write only |v| < band. splat: spread
+        w_i * amount over the 8 samples around p_i (trilinear weights) instead. The same grid,
+        bit for bit, for any thread count. Returns the runtime's counts."""
+        if self.channels != 1:
+            raise ValueError("stamp_particles: float grids only (stamp colour per channel)")
+        dt, R = self.dtype, self._R
+        pos = np.ascontiguousarray(np.asarray(positions, dtype=dt).reshape(-1, 3))
+        n = len(pos)
+        keep = [pos]
+
+        def arr(a, shape):
+            if a is None:
+                return None
+            v = np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=dt), shape))
+            keep.append(v)
+            return _ptr(v, R)
+        ps = particle_stamp_struct(self.double)()
+        ps.n = n
+        ps.pos = _ptr(pos, R)
+        ps.rot = arr(rotation, (n, 3, 3))
+        ps.scale = arr(scale, (n,))
+        ps.weight = arr(weight, (n,))
+        ps.support_lo[:] = [float(v) for v in support[0]]
+        ps.support_hi[:] = [float(v) for v in support[1]]
+        ps.pad, ps.value_power, ps.band = float(pad), 1.0 if sdf else 0.0, float(band)
+        ps.alpha, ps.value_scale = float(alpha), float(amount)
+        ps.blend, ps.splat = BLENDS[blend], int(bool(splat))
+        import os
+        ps.threads = int(threads or os.cpu_count() or 1)
+        fp, keep1 = (None, None) if splat else _fnptr(template, batch_fn_type(self.double), self._wrap_field)
+        fr = C.cast(C.byref(self.frustum.struct), C.c_void_p) if self.frustum is not None else None
+        stats = (C.c_int64 * 4)()
+        r = self._lib.vdsl_particles_stamp(self._live(), fr, fp, C.byref(ps), stats)
+        del keep, keep1
+        if r == -2:
+            raise MemoryError("stamp_particles: out of memory")
+        if r != 0:
+            raise ValueError(f"stamp_particles failed ({r})")
+        return dict(evaluated=stats[0], changed=stats[1], particles=stats[2], regions=stats[3])
+
+    def _wrap_field(self, f):
+        dt = self.dtype
+
+        def cb(n, xyz, out):
+            pts = np.ctypeslib.as_array(xyz, shape=(n * 3,)).reshape(n, 3)
+            np.ctypeslib.as_array(out, shape=(n,))[:] = np.asarray(f(pts), dtype=dt).reshape(n)
+        return cb
 
     # -- conversions ---------------------------------------------------------------------------
     def sample_positions(self, i, j, k) -> np.ndarray:
