@@ -35,11 +35,16 @@ TERMS = [
     "max(0, log(x.y + {b}) + {r})",
     "max(0, sin({f} * x.x) * x.z - {r})",
     "max(0, (x.x + 1000) - 1000 - x.x + {a} * 1e-9)",
+    # default.vol's shape: noise octaves read at the closest point of a ball
+    "ramp(sphere(radius = {r}) + 0.45 * abs(fz(cpt(sphere(radius = {r})) * {f}))^0.7, 0, 0.05)",
+    "ramp(0.2 * fz(x * {f}) - {r} + 0.5, 0, 0.05)",
 ]
+
+FRACTAL = "fractal(perlin(seed = 9), octaves = 4, roughness = 0.5, frequency = 2.0, fjump = 2.2)"
 
 
 def _program(expr: str):
-    return vdsl.loads(f"scalar nz = perlin(seed = 3)\nscalar d = {expr}\n")
+    return vdsl.loads(f"scalar nz = perlin(seed = 3)\nscalar fz = {FRACTAL}\nscalar d = {expr}\n")
 
 
 def _brute_points(g: S.SkipGrid, cells, rng, per_cell=40):
@@ -59,13 +64,13 @@ def _brute_points(g: S.SkipGrid, cells, rng, per_cell=40):
 @given(st.lists(st.tuples(st.sampled_from(range(len(TERMS))),
                           st.floats(0.1, 0.9), st.floats(-0.6, 0.6), st.floats(-0.6, 0.6),
                           st.floats(0.5, 6.0)), min_size=1, max_size=3),
-       st.sampled_from([4, 7]))
-def test_empty_cells_hold_no_density(terms, cells):
+       st.sampled_from([4, 7]), st.sampled_from([0, 1]))
+def test_empty_cells_hold_no_density(terms, cells, refine):
     expr = " + ".join(TERMS[i].format(r=round(r, 3), a=round(a, 3), b=round(b, 3), f=round(f, 3))
                       for i, r, a, b, f in terms)
     prog = _program(expr)
     root = prog.ir("d").value[0]
-    g = S.build_grid(root, *BOX, cells=cells)
+    g = S.build_grid(root, *BOX, cells=cells, refine=refine)
     if g is None:                              # no cell empty
         return
     empty = np.flatnonzero(~g.occupied.ravel())
@@ -97,6 +102,110 @@ def test_cancellation_is_not_taken_for_zero():
     v = prog.field("d", backend="c", precision="float32")(pts).ravel()
     assert (v > 0).any()                       # the float32 field really is positive somewhere
     assert g is None                           # no empty cell: no grid
+
+
+# ------------------------------------------------------------------------------------------
+# the Perlin enclosure (centred form in the lattice cell, gradient-agnostic table bound)
+# ------------------------------------------------------------------------------------------
+_NOISE = vdsl.loads("scalar nz = perlin(seed = 3)\n")
+_NOISE_ROOT = _NOISE.ir("nz").value[0]
+_NOISE_F32 = None
+
+
+def _noise_f32(pts):
+    global _NOISE_F32
+    if _NOISE_F32 is None:
+        _NOISE_F32 = _NOISE.field("nz", backend="c", precision="float32")
+    return np.asarray(_NOISE_F32(pts), np.float64).ravel()
+
+
+def _interval(ql, qh):
+    """The float32 bound of the noise node over q boxes, as the grid build uses it."""
+    q, seed = S._perlin_args(_NOISE_ROOT)
+    m = ql.shape[0]
+    args = [((ql[:, j], qh[:, j]), np.zeros(m, bool)) for j in range(3)]
+    return S._perlin_interval(_NOISE_ROOT, q, seed, args, _NOISE_ROOT.attr)[0]
+
+
+def _violations(lo, hi, ql, qh, rng, per_box=30):
+    """Samples (float32 points of each box, corners included) whose float64 or compiled float32
+    noise lies outside [lo, hi]."""
+    t = np.concatenate([rng.random((per_box, 3)), np.array(list(np.ndindex(2, 2, 2)), float)])
+    pts = (ql[:, None] + (qh - ql)[:, None] * t[None]).astype(np.float32)
+    pts = np.clip(pts, ql[:, None], qh[:, None]).astype(np.float32)   # rounding stays inside
+    inside = np.all((pts >= ql[:, None]) & (pts <= qh[:, None]), axis=2)
+    flat = pts.reshape(-1, 3)
+    ref, = evaluate([_NOISE_ROOT], flat.astype(np.float64))
+    f32 = _noise_f32(flat)
+    bad = 0
+    for v in (ref.reshape(pts.shape[:2]), f32.reshape(pts.shape[:2])):
+        bad += int(np.sum(inside & ((v < lo[:, None]) | (v > hi[:, None]) | np.isnan(v))))
+    return bad
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.floats(-40, 40), st.floats(-40, 40), st.floats(-40, 40), st.floats(1e-4, 3.0),
+       st.integers(0, 2 ** 31))
+def test_perlin_enclosure_holds_the_noise(x, y, z, w, seed):
+    rng = np.random.default_rng(seed)
+    ql = np.array([x, y, z]) + rng.uniform(-0.5, 0.5, (64, 3))
+    qh = ql + w * rng.random((64, 3))
+    lo, hi = _interval(ql, qh)
+    assert _violations(lo, hi, ql, qh, rng) == 0
+    assert np.all(hi <= np.sqrt(6)) and np.all(lo >= -np.sqrt(6))
+
+
+def test_perlin_enclosure_is_tight_where_it_matters():
+    # the whole-range bound is M's maximum (about 1.14), not the assumed sqrt(6); small boxes
+    # inside one lattice cell get widths near the noise's own variation there
+    rng = np.random.default_rng(3)
+    big = rng.uniform(-20, 20, (500, 3))
+    lo, hi = _interval(big, big + 3.0)
+    assert np.all(hi < 1.2) and np.all(lo > -1.2)
+    ql = rng.uniform(-20, 20, (500, 3))
+    lo, hi = _interval(ql, ql + 0.02)
+    assert np.median(hi - lo) < 0.15
+
+
+def test_broken_enclosures_are_caught():
+    """The checks above have teeth: an enclosure without the gradient term (the centre value
+    only), or without the float32 error margin, lets samples out."""
+    rng = np.random.default_rng(5)
+    ql = rng.uniform(-10, 10, (200, 3))
+    qh = ql + 0.05
+    orig = S._dfade_iv, S._perlin_poly_err
+    try:
+        # no gradient term: fade' = 0 and corner gradients' share dropped -> the centre value
+        S._dfade_iv = lambda lo, hi: (np.zeros_like(lo), np.zeros_like(lo))
+        lo, hi = _interval(ql, qh)
+        assert _violations(lo, hi, ql, qh, rng) > 0
+    finally:
+        S._dfade_iv = orig[0]
+    # point boxes at float32 points: without the float32 margin the bound is the float64 value,
+    # which the compiled float32 noise misses by rounding
+    pts = rng.uniform(-10, 10, (400, 3)).astype(np.float32).astype(np.float64)
+    try:
+        S._perlin_poly_err = lambda seed: 0.0
+        lo, hi = _interval(pts, pts)
+        f32 = _noise_f32(pts.astype(np.float32))
+        assert np.sum((f32 < lo) | (f32 > hi)) > 0
+    finally:
+        S._perlin_poly_err = orig[1]
+    lo, hi = _interval(pts, pts)
+    f32 = _noise_f32(pts.astype(np.float32))
+    assert not np.any((f32 < lo) | (f32 > hi))
+
+
+def test_default_scene_bound_is_tight():
+    # examples/default.vol's shape: the proof now reaches most of the truly empty shell (the
+    # natural bound alone proved only the corners beyond r = 1.84)
+    prog = _program("4 * ramp(sphere(radius = 1.0) + 0.45 * abs(fz(cpt(sphere(radius = 1.0))))^0.7, 0, 0.05)")
+    root = prog.ir("d").value[0]
+    box = ((-1.55,) * 3, (1.55,) * 3)
+    new = S.build_grid(root, *box, cells=16, refine=0)
+    old = S.build_grid(root, *box, cells=16, refine=0, centred=False)
+    assert new.empty_fraction > 2 * old.empty_fraction
+    assert not np.any(new.occupied & ~old.occupied)      # every old empty cell stays empty
 
 
 # ------------------------------------------------------------------------------------------
