@@ -80,7 +80,7 @@ def test_ops_that_need_helpers_have_them_for_their_vector_form():
     form in practice (the field would silently keep the scalar kernel): say so with None."""
     from vdsl.ir.primitives import C_HELPERS
     for op, per_dialect in C_HELPERS.items():
-        assert PRIMITIVES[op].cvec is None or "opencl_simd" in per_dialect, op
+        assert PRIMITIVES[op].cvec is None or {"opencl_simd", "c_simd"} & set(per_dialect), op
 
 
 @pytest.mark.parametrize("op", OPS)

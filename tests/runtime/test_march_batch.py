@@ -82,3 +82,28 @@ def test_llvm_scenes_batch_their_density_calls(monkeypatch):
         images.append(scene.render(cam, vols, lights, st, scene_data=scene.scene_data, report=False))
     assert LS.BATCH > 1 and np.array_equal(images[0].rgba, images[1].rgba)
     assert images[0].rgba[..., 3].max() > 0.5
+
+
+@pytest.mark.parametrize("example", ["default", "csg"])
+def test_c_scenes_batch_their_density_through_the_vector_point_function(example):
+    """The C scene's vdsl_scene_density_n (the density's W-lane _veval) gives the image of the
+    scalar scene (the same prelude built with VDSL_LANES=1: one scalar call per sample), bit for
+    bit."""
+    from pathlib import Path
+
+    import vdsl
+    from vdsl.rendering.frame import scene_objects
+    from vdsl.scene.prelude import prelude_and_data
+    prog = vdsl.load(Path(__file__).resolve().parents[2] / "examples" / f"{example}.vol")
+    cam, vols, lights, st = scene_objects(prog, 40, 30)
+    text, _, data = prelude_and_data(prog, "c", "float32")
+    assert "vdsl_vol0_density_veval(vx, vy, vz, r)" in text
+    images = []
+    for lanes in ("", "#define VDSL_LANES 1\n"):
+        scene = M.compile_scene(lanes + text, backend="c")
+        assert (scene.config["batch"] > 1) == (lanes == "")
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", M.MarchWarning)
+            images.append(scene.render(cam, vols, lights, st, scene_data=data, report=False).rgba)
+    assert np.array_equal(images[0], images[1])
+    assert images[0][..., 3].max() > 0.1

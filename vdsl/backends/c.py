@@ -1,4 +1,8 @@
-"""The C backend: generated C99 built by cc into a cached shared library, called via ctypes."""
+"""The C backend: generated C99 built by cc into a cached shared library, called via ctypes.
+
+The library's batch entries are explicitly SIMD (codegen/cstyle.py C_SIMD: VDSL_LANES points
+per call, chosen by the preprocessor from the target); `extra_flags` reach the compiler, e.g.
+["-DVDSL_LANES=1"] for the scalar form, which gives the same bits."""
 from __future__ import annotations
 
 import ctypes
@@ -24,10 +28,11 @@ def bind_grids(lib) -> None:
 
 
 class CExecutable(Executable):
-    def __init__(self, fields: list[FieldIR], precision: str = "float32"):
+    def __init__(self, fields: list[FieldIR], precision: str = "float32", extra_flags=()):
         self.precision = precision
         self.source = emit_source(fields, "c", precision)
-        self.lib = load_library({"fields.c": self.source}, name="vdsl-fields")
+        self.lib = load_library({"fields.c": self.source}, name="vdsl-fields",
+                                extra_flags=list(extra_flags))
         bind_grids(self.lib)
         ptr = ctypes.POINTER(_CT[precision])
         self.ncomp = {}
@@ -56,5 +61,5 @@ class CExecutable(Executable):
         return out
 
 
-def compile_c(fields, precision="float32"):
-    return CExecutable(fields, precision)
+def compile_c(fields, precision="float32", extra_flags=()):
+    return CExecutable(fields, precision, extra_flags)

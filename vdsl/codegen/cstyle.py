@@ -5,10 +5,21 @@ table's `c` template ({0} {1} {2} arguments, {a0} {a1} attribute fields, $name a
 the dialect names). Entries (point, gradient, batch over point arrays, batch over a regular
 grid) are templates of the dialect, since a C loop is an OpenCL work-item.
 
-OpenCL has an explicitly SIMD variant (`OPENCL_SIMD`, the `vector` of OPENCL): the same SSA
-over OpenCL vector types, W points per work-item, spelled from the table's `cvec` slot. PoCL
-does not vectorise a long kernel across work-items by itself; a field gets the variant's kernel
-(`<fn>_batch_simd`) beside the scalar one when every operation has a vector spelling.
+Each dialect has an explicitly SIMD variant (its `vector`), the same SSA over vectors of W
+points, spelled from the table's `cvec` slot; the slot's text is dialect-neutral (vdsl_vtest,
+vdsl_vselect, ... and constants through the dialect's `constant` hook), each SIMD prelude
+defines those names. A field gets the variant where every operation has a vector spelling.
+- OpenCL (`OPENCL_SIMD`): OpenCL vector types, a kernel `<fn>_batch_simd` beside the scalar
+  one (PoCL does not vectorise a long kernel across work-items by itself).
+- C (`C_SIMD`): GCC/Clang vector extensions, so the C backend does not depend on the
+  auto-vectoriser. The lane count VDSL_LANES is chosen by the preprocessor from the target
+  (AVX-512 16 floats / 8 doubles, AVX 8/4, SSE2 and NEON 4/2; -DVDSL_LANES=N overrides, 1 is
+  the scalar form, also taken by compilers without vector extensions); under `#if` the batch
+  entry is either the vector one (W points per call of `<fn>_veval`, the last partial group
+  padded) or the scalar one, so the compiler builds one body. Every C point function
+  `<fn>_eval` (fields and the scene prelude) comes with its twin `<fn>_veval` when
+  VDSL_LANES > 1. Vector and scalar agree bit for bit: the same IEEE operations lane by lane,
+  libm functions called per lane, no contraction (cbuild passes -ffp-contract=off).
 
 Grids: C reaches them through bound function pointers; OpenCL takes each grid a field reads
 as three buffer arguments of its kernels, passed down to the point function (`grid_params`).
@@ -28,6 +39,15 @@ from vdsl.codegen.text import c_comment
 _MATH = re.compile(r"\$([a-z][a-z0-9]*)")  # $sqrt, $atan2
 
 
+# gcc's register allocator is superlinear in a function's length (Prospero's gradient, one
+# 20,000-statement vector function: 220 s at -O1, two thirds in LRA). Longer bodies are split
+# into parts of about SPLIT_OPS operations, called in order; values that cross parts pass
+# through a slot array on the caller's stack (slots reused once their last reader is done).
+# Prospero here, gcc -O1 user time: gradient 11.2 s at 2000, 9.1 s at 1000, 13.1 s at 4000;
+# the value runs 2% faster split at 1000 than whole (fewer spills).
+SPLIT_OPS = 1000
+
+
 @dataclass(frozen=True)
 class Dialect:
     name: str
@@ -43,6 +63,14 @@ class Dialect:
     suffix: str = "_eval"                   # point function: <fn><suffix>
     lanes: dict | None = None               # precision -> points per work-item (SIMD variants)
     vector: "Dialect | None" = None         # the explicitly SIMD variant, if any
+    # a SIMD variant compiled in place of the scalar batch entry under this preprocessor
+    # condition (C); None: its kernel stands beside the scalar one (OpenCL)
+    guard: str | None = None
+    # fold single-use values into their user's expression; C_SIMD names every value instead:
+    # gcc evaluates call arguments right to left, so nested vdsl_vfmin(...) calls kept every
+    # leaf of a min chain live at once (Prospero: 1.3x slower for the spills)
+    inline: bool = True
+    split: int = 0                          # split bodies longer than this (0: never)
     # grids as arguments ("{g}" = grid id): parameter and argument text, and the header placed
     # before the prelude; None: the dialect reaches grids otherwise (C: bound function pointers)
     grid_params: str | None = None
@@ -68,6 +96,25 @@ def _cl_math(fn: str, precision: str) -> str:
 _C_PRELUDE = """#include <math.h>
 #include <stdint.h>
 typedef {real} vdsl_real;
+/* VDSL_LANES: points per vector of the field bodies (C_SIMD), chosen from the target;
+   -DVDSL_LANES=N overrides, 1 is the scalar form (also for compilers without GCC/Clang vector
+   extensions and __builtin_convertvector) */
+#ifndef VDSL_LANES
+#if !(defined(__clang__) || (defined(__GNUC__) && __GNUC__ >= 9))
+#define VDSL_LANES 1
+#elif defined(__AVX512F__)
+#define VDSL_LANES {w512}
+#elif defined(__AVX__)
+#define VDSL_LANES {w256}
+#elif defined(__SSE2__) || defined(__ARM_NEON) || defined(__ARM_NEON__) || defined(__aarch64__)
+#define VDSL_LANES {w128}
+#else
+#define VDSL_LANES 1
+#endif
+#endif
+#if VDSL_LANES != 1 && VDSL_LANES != 2 && VDSL_LANES != 4 && VDSL_LANES != 8 && VDSL_LANES != 16 && VDSL_LANES != 32 && VDSL_LANES != 64
+#error "VDSL_LANES must be a power of two from 1 to 64"
+#endif
 #ifndef VDSL_INLINE
 #define VDSL_INLINE static inline
 #endif
@@ -78,6 +125,15 @@ typedef {real} vdsl_real;
 #define VDSL_FIELD_INLINE static inline __attribute__((always_inline))
 #else
 #define VDSL_FIELD_INLINE static inline
+#endif
+#endif
+#ifndef VDSL_PART
+/* the parts of a split body stay functions of their own (gcc would inline a static function
+   called once back into its caller) */
+#if defined(__GNUC__) || defined(__clang__)
+#define VDSL_PART static __attribute__((noinline))
+#else
+#define VDSL_PART static
 #endif
 #endif
 #ifndef VDSL_SIMD
@@ -111,9 +167,159 @@ typedef long int64_t;
 _REAL = {"float32": "float", "float64": "double"}
 _LANES = {"float32": 16, "float64": 8}  # one 512-bit vector
 
+# ---- C_SIMD: GCC/Clang vector extensions ------------------------------------------------------
+# What the cvec spellings name, for C. GCC has no vector ?: in C and cannot cast a scalar to a
+# vector: selects are bitwise blends (gcc emits blendv), constants are broadcast by initialiser
+# lists (exact: no arithmetic, -0 and NaN kept). On x86 with GCC the IEEE min/max, sqrt and
+# round instructions come from their builtins (no header: immintrin.h costs ~0.5 s per build),
+# fmin/fmax by the NaN rule: minps(a, b) is `a < b ? a : b`, and where b is NaN the result is a.
+# Elsewhere, and for the libm functions without a vector form (exp, sin, pow, ...), small lane
+# loops over the scalar function: the same function per lane, so the same bits as the scalar form.
+_C_SIMD_PRELUDE = r"""/* C_SIMD: VDSL_LANES points per vector */
+typedef vdsl_real vdsl_vreal __attribute__((vector_size(VDSL_LANES * @SIZE@)));
+typedef @MINT@ vdsl_vmask __attribute__((vector_size(VDSL_LANES * @SIZE@)));   /* a comparison's lanes */
+typedef int32_t vdsl_vint __attribute__((vector_size(VDSL_LANES * 4)));
+typedef uint32_t vdsl_vuint __attribute__((vector_size(VDSL_LANES * 4)));
+#ifndef VDSL_VFIELD_INLINE
+#define VDSL_VFIELD_INLINE static inline
+#endif
+@BROADCAST@
+#define vdsl_vint_of(v) __builtin_convertvector((v), vdsl_vint)
+#define vdsl_vreal_of(v) __builtin_convertvector((v), vdsl_vreal)
+#define vdsl_vuint_as(v) ((vdsl_vuint)(v))
+#define vdsl_vint_k(k) ((vdsl_vint){0} + (k))
+/* select: blendv where there is one (gcc makes the bitwise form an integer-domain vpblendvb,
+   a bypass delay on every select of a min/max chain: Prospero 3% slower on Zen) */
+#if defined(__GNUC__) && !defined(__clang__) && defined(__AVX__) && VDSL_LANES * @SIZE@ == 32
+#define VDSL_VBLEND_(a, b, m) __builtin_ia32_blendv@P@256((a), (b), (vdsl_vreal)(m))
+#elif defined(__GNUC__) && !defined(__clang__) && defined(__SSE4_1__) && VDSL_LANES * @SIZE@ == 16
+#define VDSL_VBLEND_(a, b, m) __builtin_ia32_blendv@P@((a), (b), (vdsl_vreal)(m))
+#endif
+VDSL_INLINE vdsl_vreal vdsl_vselect(vdsl_vreal a, vdsl_vreal b, vdsl_vmask m) {
+#ifdef VDSL_VBLEND_
+  return VDSL_VBLEND_(a, b, m);
+#else
+  return (vdsl_vreal)(((vdsl_vmask)b & m) | ((vdsl_vmask)a & ~m));
+#endif
+}
+VDSL_INLINE vdsl_vint vdsl_viselect(vdsl_vint a, vdsl_vint b, vdsl_vint m) { return (b & m) | (a & ~m); }
+VDSL_INLINE vdsl_vreal vdsl_vtest(vdsl_vmask m) { return (vdsl_vreal)(m & ((vdsl_vmask){0} + @ONE@)); }
+VDSL_INLINE vdsl_vreal vdsl_vfabs(vdsl_vreal a) {
+  return (vdsl_vreal)((vdsl_vmask)a & ((vdsl_vmask){0} + @ABS@));
+}
+#if defined(__GNUC__) && !defined(__clang__) && (defined(__x86_64__) || defined(__i386__))
+#if defined(__AVX512F__) && VDSL_LANES * @SIZE@ == 64
+#define VDSL_VMIN_(a, b) __builtin_ia32_min@P@512_mask((a), (b), (a), -1, 4)
+#define VDSL_VMAX_(a, b) __builtin_ia32_max@P@512_mask((a), (b), (a), -1, 4)
+#define VDSL_VSQRT_(a) __builtin_ia32_sqrt@P@512_mask((a), (a), -1, 4)
+#define VDSL_VFLOOR_(a) __builtin_ia32_rndscale@P@_mask((a), 1, (a), -1, 4)
+#elif defined(__AVX__) && VDSL_LANES * @SIZE@ == 32
+#define VDSL_VMIN_(a, b) __builtin_ia32_min@P@256((a), (b))
+#define VDSL_VMAX_(a, b) __builtin_ia32_max@P@256((a), (b))
+#define VDSL_VSQRT_(a) __builtin_ia32_sqrt@P@256(a)
+#define VDSL_VFLOOR_(a) __builtin_ia32_round@P@256((a), 1)
+#elif defined(__SSE2__) && VDSL_LANES * @SIZE@ == 16
+#define VDSL_VMIN_(a, b) __builtin_ia32_min@P@((a), (b))
+#define VDSL_VMAX_(a, b) __builtin_ia32_max@P@((a), (b))
+#define VDSL_VSQRT_(a) __builtin_ia32_sqrt@P@(a)
+#ifdef __SSE4_1__
+#define VDSL_VFLOOR_(a) __builtin_ia32_round@P@((a), 1)
+#endif
+#endif
+#endif
+#ifdef VDSL_VMIN_
+VDSL_INLINE vdsl_vreal vdsl_vfmin(vdsl_vreal a, vdsl_vreal b) { return vdsl_vselect(VDSL_VMIN_(a, b), a, b != b); }
+VDSL_INLINE vdsl_vreal vdsl_vfmax(vdsl_vreal a, vdsl_vreal b) { return vdsl_vselect(VDSL_VMAX_(a, b), a, b != b); }
+VDSL_INLINE vdsl_vreal vdsl_vsqrt(vdsl_vreal a) { return VDSL_VSQRT_(a); }
+#else
+VDSL_INLINE vdsl_vreal vdsl_vfmin(vdsl_vreal a, vdsl_vreal b) { return vdsl_vselect(b, a, (a < b) | (b != b)); }
+VDSL_INLINE vdsl_vreal vdsl_vfmax(vdsl_vreal a, vdsl_vreal b) { return vdsl_vselect(b, a, (a > b) | (b != b)); }
+#define VDSL_LANE_LOOP_SQRT
+#endif
+#define VDSL_VMAP1(name, f) VDSL_INLINE vdsl_vreal name(vdsl_vreal a) { \
+  vdsl_vreal r = a; for (int j = 0; j < VDSL_LANES; ++j) r[j] = f(a[j]); return r; }
+#define VDSL_VMAP2(name, f) VDSL_INLINE vdsl_vreal name(vdsl_vreal a, vdsl_vreal b) { \
+  vdsl_vreal r = a; for (int j = 0; j < VDSL_LANES; ++j) r[j] = f(a[j], b[j]); return r; }
+#ifdef VDSL_LANE_LOOP_SQRT
+VDSL_VMAP1(vdsl_vsqrt, @sqrt@)
+#endif
+#ifdef VDSL_VFLOOR_
+VDSL_INLINE vdsl_vreal vdsl_vfloor(vdsl_vreal a) { return VDSL_VFLOOR_(a); }
+#else
+VDSL_VMAP1(vdsl_vfloor, @floor@)
+#endif
+@MAPS@"""
+_C_SIMD_BITS = {"float32": dict(SIZE="4", MINT="int32_t", P="ps", ONE="0x3F800000", ABS="0x7FFFFFFF"),
+                "float64": dict(SIZE="8", MINT="int64_t", P="pd", ONE="0x3FF0000000000000LL", ABS="0x7FFFFFFFFFFFFFFFLL")}
+_C_SIMD_OWN = ("fmin", "fmax", "fabs", "sqrt", "floor")   # spelled above, not as lane loops
+
+
+def _c_math_arity() -> dict[str, int]:
+    """Every $function the table's C spellings call, with its number of arguments."""
+    out = {}
+    for prim in PRIMITIVES.values():
+        for m in re.finditer(r"\$([a-z][a-z0-9]*)\(([^()]*)\)", prim.c or ""):
+            out[m.group(1)] = m.group(2).count(",") + 1
+    return out
+
+
+def _c_simd_prelude(precision: str) -> str:
+    bits = _C_SIMD_BITS[precision]
+    libm = lambda fn: fn + "f" if precision == "float32" else fn   # noqa: E731
+    bcast = []
+    for i, w in enumerate((2, 4, 8, 16, 32, 64)):
+        lanes = ", ".join(["(c)"] * w)
+        bcast.append(f"#{'el' if i else ''}if VDSL_LANES == {w}\n#define vdsl_vk(c) ((vdsl_vreal){{{lanes}}})")
+    maps = "".join(f"VDSL_VMAP{n}(vdsl_v{fn}, {libm(fn)})\n"
+                   for fn, n in sorted(_c_math_arity().items()) if fn not in _C_SIMD_OWN)
+    text = _C_SIMD_PRELUDE.replace("@BROADCAST@", "\n".join(bcast) + "\n#endif")
+    text = text.replace("@MAPS@", maps).replace("@sqrt@", libm("sqrt")).replace("@floor@", libm("floor"))
+    for k, v in bits.items():
+        text = text.replace(f"@{k}@", v)
+    return text
+
+
+_C_WIDTHS = {"float32": dict(w512=16, w256=8, w128=4), "float64": dict(w512=8, w256=4, w128=2)}
+
+# The vector batch entry: VDSL_LANES points per call of the vector body. The last partial group
+# repeats its last point in the lanes beyond n (their results are dropped), so every point takes
+# the same arithmetic as in a full group and the scalar form.
+C_SIMD = Dialect(
+    name="c_simd",
+    prelude=_c_simd_prelude,
+    math=lambda fn, p: "vdsl_v" + fn,
+    point_qualifier="VDSL_VFIELD_INLINE",
+    public="",
+    grid="",
+    batch="""void {fn}_batch(int64_t n, const vdsl_real *restrict xyz, vdsl_real *restrict out) {{
+  for (int64_t i = 0; i < n; i += VDSL_LANES) {{
+    const int64_t m = n - i < VDSL_LANES ? n - i : VDSL_LANES;
+    vdsl_vreal x = vdsl_vk(0), y = x, z = x, r[{k}];
+    for (int64_t j = 0; j < VDSL_LANES; ++j) {{
+      const vdsl_real *p = xyz + 3 * (i + (j < m ? j : m - 1));
+      x[j] = p[0]; y[j] = p[1]; z[j] = p[2];
+    }}
+    {fn}_veval(x, y, z, r);
+    for (int64_t j = 0; j < m; ++j)
+      for (int c = 0; c < {k}; ++c) out[{k} * (i + j) + c] = r[c][j];
+  }}
+}}
+""",
+    value="vdsl_vreal",
+    spelling="cvec",
+    constant=lambda s: f"vdsl_vk({s})",
+    suffix="_veval",
+    guard="VDSL_LANES > 1",
+    inline=False,
+    split=SPLIT_OPS,
+)
+
 C = Dialect(
     name="c",
-    prelude=lambda p: _C_PRELUDE.format(real=_REAL[p]),
+    # the SIMD prelude rides along under its guard, so every C text with field bodies (the
+    # fields' library, the scene prelude) can hold their vector twins
+    prelude=lambda p: (_C_PRELUDE.format(real=_REAL[p], **_C_WIDTHS[p])
+                       + f"#if {C_SIMD.guard}\n{_c_simd_prelude(p)}#endif\n"),
     math=_c_math,
     point_qualifier="VDSL_FIELD_INLINE",
     # the body is inlined once, into the batch loop (so it vectorises); point and grid entries
@@ -145,6 +351,8 @@ C = Dialect(
       }}
 }}
 """,
+    vector=C_SIMD,
+    split=SPLIT_OPS,
 )
 
 # Vector types of W lanes: values, and the 32-bit integers of integer helpers (hashgrad).
@@ -160,6 +368,10 @@ typedef uint{w} vdsl_vuint;
 #define vdsl_vint_of convert_int{w}
 #define vdsl_vuint_as as_uint{w}
 #define vdsl_vreal_of convert_{real}{w}
+#define vdsl_vint_k(k) ((vdsl_vint)(k))
+#define vdsl_vselect select
+#define vdsl_viselect select
+#define vdsl_vtest(m) select((vdsl_vreal)0, (vdsl_vreal)1, m)
 VDSL_FIELD_INLINE vdsl_vreal vdsl_vfmin(vdsl_vreal a, vdsl_vreal b) {{ return ((a < b) | (b != b)) ? a : b; }}
 VDSL_FIELD_INLINE vdsl_vreal vdsl_vfmax(vdsl_vreal a, vdsl_vreal b) {{ return ((a > b) | (b != b)) ? a : b; }}
 VDSL_FIELD_INLINE vdsl_vreal vdsl_vfabs(vdsl_vreal a) {{ return as_{real}{w}(as_{bits}{w}(a) & {mask}); }}
@@ -243,7 +455,7 @@ OPENCL = Dialect(
 )
 
 
-DIALECTS = {"c": C, "opencl": OPENCL, "opencl_simd": OPENCL_SIMD}
+DIALECTS = {"c": C, "c_simd": C_SIMD, "opencl": OPENCL, "opencl_simd": OPENCL_SIMD}
 
 
 def literal(v: float, precision: str) -> str:
@@ -265,33 +477,107 @@ def spell(op: str, args: list[str], attr, dialect: Dialect, precision: str) -> s
     if tmpl is None:
         raise UnsupportedInDialect(f"'{op}' has no {dialect.name} spelling")
     tmpl = _MATH.sub(lambda m: dialect.math(m.group(1), precision), tmpl)
-    fields = {}
+    fields = {"zero": dialect.constant(literal(0.0, precision))}   # {zero}: 0 as an operand
     if isinstance(attr, tuple):
-        fields = {f"a{i}": v for i, v in enumerate(attr)}
+        fields.update({f"a{i}": v for i, v in enumerate(attr)})
     return tmpl.format(*args, **fields)
 
 
 def render_body(ssa: SSA, dialect: Dialect, precision: str, out: str = "out", indent: str = "  ") -> str:
+    return _render_instrs(ssa, ssa.instrs, dialect, precision, out, indent, outputs=True)
+
+
+def _render_instrs(ssa: SSA, instrs, dialect: Dialect, precision: str, out: str = "out",
+                   indent: str = "  ", outputs: bool = True, load: dict | None = None,
+                   store: dict | None = None, named: set | None = None) -> str:
+    """Statements for `instrs` (a run of ssa.instrs). load: node id -> slot of a value an earlier
+    part computed, read from `vdsl_s[slot]` before its first use here; store: node id -> slot
+    of a value a later part reads; named: values not folded into their user (their user is in
+    another part)."""
     text: dict[int, str] = {}
+    load, store, named = load or {}, store or {}, named or set()
+    lines = []
 
     def operand(node) -> str:
         if node.op == "const":
             return dialect.constant(literal(node.attr, precision))
         if node.op == "var":
             return node.attr
-        return text[id(node)]
+        key = id(node)
+        if key not in text:     # from an earlier part
+            name = ssa.index[key].name
+            lines.append(f"{indent}const {dialect.value} {name} = vdsl_s[{load[key]}];")
+            text[key] = name
+        return text[key]
 
-    lines = []
-    for ins in ssa.instrs:
+    for ins in instrs:
         e = spell(ins.op, [operand(a) for a in ins.node.args], ins.node.attr, dialect, precision)
-        if ins.inline:
-            text[id(ins.node)] = e
+        key = id(ins.node)
+        if ins.inline and dialect.inline and key not in named:
+            text[key] = e
         else:
             lines.append(f"{indent}const {dialect.value} {ins.name} = {e};")
-            text[id(ins.node)] = ins.name
-    for k, o in enumerate(ssa.outputs):
-        lines.append(f"{indent}{out}[{k}] = {operand(o)};")
+            text[key] = ins.name
+            if key in store:
+                lines.append(f"{indent}vdsl_s[{store[key]}] = {ins.name};")
+    if outputs:
+        for k, o in enumerate(ssa.outputs):
+            lines.append(f"{indent}{out}[{k}] = {operand(o)};")
     return "\n".join(lines)
+
+
+
+
+def _parts(ssa: SSA, dialect: Dialect):
+    """(runs of instructions, load per run, store per run, named, number of slots), or None
+    where the body stays one function."""
+    if not dialect.split or ssa.ops_count <= dialect.split * 3 // 2:
+        return None
+    n = dialect.split
+    instrs = ssa.instrs
+    runs = [instrs[i:i + n] for i in range(0, len(instrs), n)]
+    part = {id(ins.node): k for k, run in enumerate(runs) for ins in run}
+    last = len(runs) - 1
+    uses: dict[int, set] = {}       # node id -> parts that read it
+    for k, run in enumerate(runs):
+        for ins in run:
+            for a in ins.node.args:
+                if id(a) in part:
+                    uses.setdefault(id(a), set()).add(k)
+    for o in ssa.outputs:
+        if id(o) in part:
+            uses.setdefault(id(o), set()).add(last)
+    crossing = {key: max(ks) for key, ks in uses.items() if max(ks) > part[key]}
+    # slots: a value holds one from its part to the last part that reads it
+    free: list[int] = []
+    nslots = 0
+    slot: dict[int, int] = {}
+    ends: dict[int, list[int]] = {}
+    for k, run in enumerate(runs):
+        free += ends.pop(k - 1, [])
+        for ins in run:
+            key = id(ins.node)
+            if key in crossing:
+                if free:
+                    slot[key] = free.pop()
+                else:
+                    slot[key] = nslots
+                    nslots += 1
+                ends.setdefault(crossing[key], []).append(slot[key])
+    loads = [{} for _ in runs]
+    stores = [{} for _ in runs]
+    for key, end in crossing.items():
+        stores[part[key]][key] = slot[key]
+        for k in uses[key]:
+            if k != part[key]:
+                loads[k][key] = slot[key]
+    return runs, loads, stores, set(crossing), nslots
+
+
+def part_suffixes(ssa: SSA, dialect: Dialect) -> set[str]:
+    """The symbols <fn><suffix> the parts of a split body define."""
+    p = _parts(ssa, dialect)
+    return {f"{dialect.suffix}_p{k}" for k in range(len(p[0]))} if p else set()
 
 
 class UnsupportedInDialect(Exception):
@@ -318,7 +604,11 @@ def vectorisable(ssa: SSA, dialect: Dialect) -> bool:
 
 
 def helpers_for(ssas: list[SSA], dialect: Dialect | None = None) -> str:
-    name = dialect.name if dialect else "c"
+    """The helpers the SSAs' operations need in `dialect` (default C). A dialect whose SIMD
+    variant is guarded (C) gets the variant's helpers too, under the guard, for the SSAs the
+    variant can express."""
+    dialect = dialect or C
+    name = dialect.name
     ops = {ins.op for s in ssas for ins in s.instrs}
     texts = []
     for o in sorted(ops):
@@ -327,6 +617,11 @@ def helpers_for(ssas: list[SSA], dialect: Dialect | None = None) -> str:
                 raise UnsupportedInDialect(f"'{o}' has no {name} spelling yet (use the c or llvm backend)")
             if C_HELPERS[o][name] not in texts:
                 texts.append(C_HELPERS[o][name])
+    v = dialect.vector
+    if v is not None and v.guard:
+        vec = helpers_for([s for s in ssas if vectorisable(s, v)], v)
+        if vec:
+            texts.append(f"#if {v.guard}\n{vec}#endif\n")
     return "".join(texts)
 
 
@@ -344,17 +639,45 @@ def _grid_text(dialect: Dialect, ssa: SSA, grids: bool) -> tuple[str, str]:
 
 
 def render_point(fn: str, ssa: SSA, dialect: Dialect, precision: str, comment: str = "",
-                 grids: bool = False) -> str:
+                 grids: bool = False, vector: bool = True) -> str:
     """The point function <fn><suffix>(x, y, z, out[, grid buffers]). `grids`: the caller passes
     grid arguments (OpenCL field kernels do); otherwise an SSA reading grids in a dialect that
-    takes them as arguments is unsupported."""
-    params, _ = _grid_text(dialect, ssa, grids)
-    body = render_body(ssa, dialect, precision)
+    takes them as arguments is unsupported. In a dialect whose SIMD variant is guarded (C), the
+    variant's point function <fn>_veval(vx, vy, vz, vout) follows under the guard where the SSA
+    is vectorisable (and `vector`): the scene prelude's C densities have their W-lane form
+    beside the scalar one."""
+    text = render_one_point(fn, ssa, dialect, precision, comment, grids)
+    v = dialect.vector
+    if vector and v is not None and v.guard and vectorisable(ssa, v):
+        text += (f"#if {v.guard}\n" + render_one_point(fn, ssa, v, precision, comment, grids)
+                 + "#endif\n")
+    return text
+
+
+def render_one_point(fn: str, ssa: SSA, dialect: Dialect, precision: str, comment: str = "",
+                     grids: bool = False) -> str:
+    """render_point for `dialect` alone."""
+    params, args = _grid_text(dialect, ssa, grids)
     head = c_comment(comment) + "\n" if comment else ""   # comments hold names: text.py
     v = dialect.value
-    return (f"{head}{dialect.point_qualifier} void {fn}{dialect.suffix}({v} x, {v} y, {v} z, "
-            f"{v} *out{params}) {{\n"
-            f"  (void)x; (void)y; (void)z;\n{body}\n}}\n")
+    sig = f"{v} x, {v} y, {v} z, {v} *out{params}"
+    parts = _parts(ssa, dialect)
+    if parts is None:
+        body = render_body(ssa, dialect, precision)
+        return (f"{head}{dialect.point_qualifier} void {fn}{dialect.suffix}({sig}) {{\n"
+                f"  (void)x; (void)y; (void)z;\n{body}\n}}\n")
+    runs, loads, stores, named, nslots = parts
+    name = f"{fn}{dialect.suffix}"
+    text = []
+    for k, run in enumerate(runs):
+        body = _render_instrs(ssa, run, dialect, precision, outputs=k == len(runs) - 1,
+                              load=loads[k], store=stores[k], named=named)
+        text.append(f"VDSL_PART void {name}_p{k}({sig}, {v} *restrict vdsl_s) {{\n"
+                    f"  (void)x; (void)y; (void)z; (void)out; (void)vdsl_s;\n{body}\n}}\n")
+    calls = "".join(f"  {name}_p{k}(x, y, z, out{args}, vdsl_s);\n" for k in range(len(runs)))
+    text.append(f"{head}{dialect.point_qualifier} void {name}({sig}) {{\n"
+                f"  {v} vdsl_s[{max(nslots, 1)}];   /* values that cross parts */\n{calls}}}\n")
+    return "".join(text)
 
 
 def _lane(j: int) -> str:
@@ -362,7 +685,8 @@ def _lane(j: int) -> str:
 
 
 def render_entries(fn: str, ncomp: int, dialect: Dialect, ssa: SSA | None = None,
-                   precision: str = "float32") -> str:
+                   precision: str = "float32", parts: tuple[str, ...] = ("batch", "public", "grid")) -> str:
+    """The dialect's entry templates for <fn>, those named in `parts`, in that order."""
     gparams, gargs = _grid_text(dialect, ssa, True) if ssa is not None else ("", "")
     fields = {"fn": fn, "k": ncomp, "gparams": gparams, "gargs": gargs}
     if dialect.lanes:
@@ -379,5 +703,4 @@ def render_entries(fn: str, ncomp: int, dialect: Dialect, ssa: SSA | None = None
                 "    " + " ".join(f"o[{ncomp * j + c}] = r[{c}].{_lane(j)};" for j in range(w))
                 for c in range(ncomp))
     # C: batch before the point and grid entries that call it
-    return (dialect.batch.format(**fields) + dialect.public.format(**fields)
-            + dialect.grid.format(**fields))
+    return "".join(getattr(dialect, part).format(**fields) for part in parts)

@@ -11,12 +11,14 @@ Each entry gives, for its operation:
   c        the C-style spelling, shared by C99 and OpenCL C: {0} {1} {2} are arguments, {a0} {a1}
            attribute fields, $name a math function the dialect names (sqrtf, sqrt, ...)
   llvm     a function (cg, args, attr) -> llvmlite value
-  cvec     the spelling in the explicitly SIMD OpenCL variant, where each value is a vector of
-           points (vdsl_vreal, e.g. float16) and comparisons yield integer masks; by default the
-           `c` spelling (arithmetic and OpenCL builtins are overloaded for vectors, constants are
-           broadcast); None = no vector form (a field using the op keeps the scalar kernel).
-           PoCL calls its builtins out of line; the dialect spells the hot ones inline
-           (vdsl/codegen/cstyle.py _SIMD_MATH), the others (tan, tanh, atan2, ...) stay builtins
+  cvec     the spelling in the explicitly SIMD variants (OpenCL vector types, C vector
+           extensions), where each value is a vector of points (vdsl_vreal) and comparisons
+           yield integer masks; by default the `c` spelling (arithmetic is overloaded for
+           vectors, $name is the variant's vector function, constants are broadcast by the
+           dialect's `constant` hook, {zero} is 0 so spelled); None = no vector form (a field
+           using the op keeps the scalar kernel). The text is dialect-neutral: what it names
+           beyond arithmetic (vdsl_vtest(mask) -> 1/0, vdsl_vselect(else, then, mask), the
+           $functions, vdsl_vhashgrad, ...) each SIMD prelude defines (vdsl/codegen/cstyle.py)
   form     the language function that is exactly this operation (LangForm: parameter names,
            doc, seed reference), or None. vdsl/lang/signatures.py generates its form (parameter
            kinds and result from `kind`), vdsl/lowering/library.py its builder, and
@@ -357,17 +359,17 @@ PRIMITIVES: dict[str, Primitive] = {p.name: p for p in [
     _p("gt", 2, "scalar, scalar -> scalar (1 or 0)",
        lambda a, b, attr=None: (a > b).astype(np.float64),
        lambda n, g: (None, None), _iv_cmp(True), "((vdsl_real)({0} > {1}))", _cmp(">"),
-       # a vector comparison gives -1/0 per lane: select 1/0 from it
-       "select((vdsl_vreal)0, (vdsl_vreal)1, {0} > {1})"),
+       # a vector comparison gives -1/0 per lane: 1/0 from it
+       "vdsl_vtest({0} > {1})"),
     _p("ge", 2, "scalar, scalar -> scalar (1 or 0)",
        lambda a, b, attr=None: (a >= b).astype(np.float64),
        lambda n, g: (None, None), _iv_cmp(False), "((vdsl_real)({0} >= {1}))", _cmp(">="),
-       "select((vdsl_vreal)0, (vdsl_vreal)1, {0} >= {1})"),
+       "vdsl_vtest({0} >= {1})"),
     _p("select", 3, "scalar, scalar, scalar -> scalar (c != 0 ? a : b)", _select_np,
        lambda n, g: (None, B.select(n.args[0], g, 0.0), B.select(n.args[0], 0.0, g)),
        _iv_select, "({0} != 0 ? {1} : {2})",
        lambda cg, a, t: cg.b.select(cg.b.fcmp_unordered("!=", a[0], cg.const(0.0)), a[1], a[2]),
-       "select({2}, {1}, {0} != (vdsl_vreal)0)"),  # != is true for NaN, as in the scalar form
+       "vdsl_vselect({2}, {1}, {0} != {zero})"),  # != is true for NaN, as in the scalar form
     # assume(v; lo, hi): the identity, with the proven range [lo, hi] of v for interval analysis
     # (e.g. Perlin noise, which interval arithmetic alone cannot bound). Values are not clamped.
     _p("assume", 1, "scalar -> scalar (identity with a known range)",
@@ -383,7 +385,8 @@ PRIMITIVES: dict[str, Primitive] = {p.name: p for p in [
        lambda n, g: tuple(B.mul(g, B.gridgrad(n.args, n.attr, axis)) for axis in range(3)),
        lambda a, b, c, attr=None: (np.full_like(a[0], attr[4]), np.full_like(a[0], attr[5])),
        "vdsl_gridsample({0}, {1}, {2}, {a0}, {a1}, {a2})",
-       lambda cg, a, t: G.llvm_call(cg, a, t[0], "sample", (t[1], t[2])), None),
+       lambda cg, a, t: G.llvm_call(cg, a, t[0], "sample", (t[1], t[2])),
+       "vdsl_vgridsample({0}, {1}, {2}, {a0}, {a1}, {a2})"),   # C only (C_HELPERS)
     # component `axis` of that gradient: attr = gridsample's attr + (axis,); its own derivative
     # is a central difference of it over one voxel (Hessians of gridded fields)
     _p("gridgrad", 3, "vector -> scalar (finite-difference gradient component of a grid)",
@@ -391,7 +394,8 @@ PRIMITIVES: dict[str, Primitive] = {p.name: p for p in [
        lambda n, g: B.grid_hessian_row(n, g),
        lambda a, b, c, attr=None: (np.full_like(a[0], -np.inf), np.full_like(a[0], np.inf)),
        "vdsl_gridgrad({0}, {1}, {2}, {a0}, {a7}, {a1}, {a2}, {a3})",
-       lambda cg, a, t: G.llvm_call(cg, a, t[0], "gradient", (t[7], t[1], t[2], t[3])), None),
+       lambda cg, a, t: G.llvm_call(cg, a, t[0], "gradient", (t[7], t[1], t[2], t[3])),
+       "vdsl_vgridgrad({0}, {1}, {2}, {a0}, {a7}, {a1}, {a2}, {a3})"),
     _p("hashgrad", 3, "scalar, scalar, scalar -> scalar (lattice gradient component)",
        lambda ix, iy, iz, attr=None: H.hashgrad_numpy(ix, iy, iz, attr[0], attr[1]),
        lambda n, g: (None, None, None),
@@ -401,9 +405,11 @@ PRIMITIVES: dict[str, Primitive] = {p.name: p for p in [
        "vdsl_vhashgrad({0}, {1}, {2}, {a0}u, {a1})"),
 ]}
 
-# The lattice hash of vdsl/ir/hashgrad.py over the lanes of the SIMD OpenCL variant: the same
-# uint32 arithmetic per lane, the gradient component as integer masks (the scalar form's bit
-# tests), converted once to vdsl_vreal. k is a constant of the call, so its branches are uniform.
+# The lattice hash of vdsl/ir/hashgrad.py over the lanes of a SIMD variant (OpenCL and C, one
+# text: each SIMD prelude defines vdsl_vint_of, vdsl_vuint_as, vdsl_vreal_of, vdsl_vint_k and
+# vdsl_viselect): the same uint32 arithmetic per lane, the gradient component as integer masks
+# (the scalar form's bit tests), converted once to vdsl_vreal. k is a constant of the call, so
+# its branches are uniform.
 _HASHGRAD_SIMD = r'''
 /* Perlin lattice hash, lane by lane (vdsl/ir/hashgrad.py is the reference). */
 VDSL_INLINE vdsl_vreal vdsl_vhashgrad(vdsl_vreal fx, vdsl_vreal fy, vdsl_vreal fz, uint32_t seed, int k) {
@@ -411,28 +417,48 @@ VDSL_INLINE vdsl_vreal vdsl_vhashgrad(vdsl_vreal fx, vdsl_vreal fy, vdsl_vreal f
                ^ vdsl_vuint_as(vdsl_vint_of(fz)) * 0x%08Xu ^ seed * 0x%08Xu;
   h ^= h >> 16; h *= 0x%08Xu; h ^= h >> 15; h *= 0x%08Xu; h ^= h >> 16;
   h &= 15u;
-  const vdsl_vint one = (vdsl_vint)1, none = (vdsl_vint)(-1), zero = (vdsl_vint)0;
+  const vdsl_vint one = vdsl_vint_k(1), none = vdsl_vint_k(-1), zero = vdsl_vint_k(0);
   vdsl_vint g;
   if (k == 0) {
-    g = select(select(one, none, (h & 1u) != 0u), zero, ((h >= 8u) & (h <= 11u)) | (h == 14u) | (h == 15u));
+    g = vdsl_viselect(vdsl_viselect(one, none, (h & 1u) != 0u), zero, ((h >= 8u) & (h <= 11u)) | (h == 14u) | (h == 15u));
   } else if (k == 1) {
-    const vdsl_vint a = select(one, none, (h & 2u) != 0u);
-    const vdsl_vint b = select(none, one, (h == 8u) | (h == 10u));
-    g = select(select(b, a, (h < 4u) | (h == 12u) | (h == 13u)), zero, (h >= 4u) & (h < 8u));
+    const vdsl_vint a = vdsl_viselect(one, none, (h & 2u) != 0u);
+    const vdsl_vint b = vdsl_viselect(none, one, (h == 8u) | (h == 10u));
+    g = vdsl_viselect(vdsl_viselect(b, a, (h < 4u) | (h == 12u) | (h == 13u)), zero, (h >= 4u) & (h < 8u));
   } else {
-    const vdsl_vint a = select(one, none, (h & 2u) != 0u);
-    const vdsl_vint b = select(none, one, (h == 8u) | (h == 9u) | (h == 14u));
-    g = select(select(b, a, h < 8u), zero, (h < 4u) | (h == 12u) | (h == 13u));
+    const vdsl_vint a = vdsl_viselect(one, none, (h & 2u) != 0u);
+    const vdsl_vint b = vdsl_viselect(none, one, (h == 8u) | (h == 9u) | (h == 14u));
+    g = vdsl_viselect(vdsl_viselect(b, a, h < 8u), zero, (h < 4u) | (h == 12u) | (h == 13u));
   }
   return vdsl_vreal_of(g);
 }
 ''' % (H.M_X, H.M_Y, H.M_Z, H.M_S, H.MIX1, H.MIX2)
 
+# C's grid reads go through the bound function pointers of G.C_HELPER: over the lanes, one call
+# of the scalar helper per lane (the same call, so the same samples).
+_GRID_C_SIMD = r'''
+VDSL_INLINE vdsl_vreal vdsl_vgridsample(vdsl_vreal x, vdsl_vreal y, vdsl_vreal z, int gid,
+                                        int order, int boundary) {
+  vdsl_vreal r = x;
+  for (int j = 0; j < VDSL_LANES; ++j) r[j] = vdsl_gridsample(x[j], y[j], z[j], gid, order, boundary);
+  return r;
+}
+VDSL_INLINE vdsl_vreal vdsl_vgridgrad(vdsl_vreal x, vdsl_vreal y, vdsl_vreal z, int gid, int axis,
+                                      int order, int boundary, int fd_order) {
+  vdsl_vreal r = x;
+  for (int j = 0; j < VDSL_LANES; ++j)
+    r[j] = vdsl_gridgrad(x[j], y[j], z[j], gid, axis, order, boundary, fd_order);
+  return r;
+}
+'''
+
 # Which C-side helpers an operation needs in the generated prelude, per dialect; an operation
 # with helpers for some dialects only is not available in the others (the renderer says so).
-C_HELPERS = {"hashgrad": {"c": H.C_SOURCE, "opencl": H.C_SOURCE, "opencl_simd": _HASHGRAD_SIMD},
-             "gridsample": {"c": G.C_HELPER, "opencl": G.CL_HELPER},
-             "gridgrad": {"c": G.C_HELPER, "opencl": G.CL_HELPER}}
+# C's SIMD helpers stand under C's guard (VDSL_LANES > 1), after the scalar ones they call.
+C_HELPERS = {"hashgrad": {"c": H.C_SOURCE, "opencl": H.C_SOURCE, "opencl_simd": _HASHGRAD_SIMD,
+                          "c_simd": _HASHGRAD_SIMD},
+             "gridsample": {"c": G.C_HELPER, "opencl": G.CL_HELPER, "c_simd": _GRID_C_SIMD},
+             "gridgrad": {"c": G.C_HELPER, "opencl": G.CL_HELPER, "c_simd": _GRID_C_SIMD}}
 
 
 def primitive(op: str) -> Primitive:

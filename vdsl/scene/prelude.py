@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from vdsl.codegen.cstyle import DIALECTS, grid_ids, helpers_for, render_point
+from vdsl.codegen.cstyle import DIALECTS, grid_ids, helpers_for, render_point, vectorisable
 from vdsl.codegen.ssa import linearise
 from vdsl.codegen.text import c_comment
 from vdsl.ir import gridref
@@ -51,6 +51,36 @@ def switches(eff: Effects, precision: str) -> list[str]:
     if eff.num_lights:
         out.append(f"#define VDSL_LIGHT_SHADOW(i) {_shadow_macro(eff.shadows)}")
     return out
+
+
+def _density_batch(vec, has_vector: list[bool]) -> str:
+    """vdsl_scene_density_n (runtime_c/march.h) over the densities' W-lane point functions,
+    under the vector dialect's guard: VDSL_BATCH = the lane count, lanes past n repeat the last
+    point (their results are dropped). A volume whose density has no vector form takes the
+    scalar function per sample."""
+    cases = []
+    for v, ok in enumerate(has_vector):
+        if ok:
+            cases.append(f"    case {v}: vdsl_vol{v}_density{vec.suffix}(vx, vy, vz, r); break;")
+        else:
+            cases.append(f"    case {v}: for (int j = 0; j < n; ++j) "
+                         f"out[j] = vdsl_scene_density(scene, {v}, x[j], y[j], z[j]); return;")
+    return "\n".join([
+        f"#if {vec.guard}",
+        "#define VDSL_BATCH VDSL_LANES",
+        "#define VDSL_HAS_DENSITY_BATCH 1",
+        "VDSL_INLINE void vdsl_scene_density_n(VDSL_SCENE_DATA_T scene, int v, int n,",
+        "    const VDSL_REAL *x, const VDSL_REAL *y, const VDSL_REAL *z, VDSL_REAL *out) {",
+        "  vdsl_vreal vx, vy, vz, r[1];",
+        "  (void)scene;",
+        "  for (int j = 0; j < VDSL_LANES; ++j) {",
+        "    const int s = j < n ? j : n - 1;",
+        "    vx[j] = x[s]; vy[j] = y[s]; vz[j] = z[s];",
+        "  }",
+        "  switch (v) {", *cases, "    default: return;", "  }",
+        "  for (int j = 0; j < n; ++j) out[j] = r[0][j];",
+        "}",
+        "#endif"]) + "\n"
 
 
 def _dispatch(fn: str, calls: list[tuple[str, str, list[str]]], returns_scalar: bool) -> str:
@@ -137,10 +167,16 @@ def _generate(program, target: str, precision: str, pack: bool):
             parts.append(f"VDSL_INLINE void {fn}_eval(vdsl_real x, vdsl_real y, vdsl_real z, vdsl_real *out) "
                          "{ (void)x; (void)y; (void)z; out[0] = out[1] = out[2] = 0; }")
         else:
-            # grids: the scene functions pass them (OpenCL); C fields reach theirs otherwise
-            parts.append(render_point(fn, ssas[fn], d, precision, comment=fn, grids=True))
+            # grids: the scene functions pass them (OpenCL); C fields reach theirs otherwise.
+            # Densities also get their W-lane form where the dialect has one (C): the marcher
+            # evaluates several samples of a ray per call (_density_batch)
+            parts.append(render_point(fn, ssas[fn], d, precision, comment=fn, grids=True,
+                                      vector=fn.endswith("_density")))
     n = len(vols)
     parts.append(_dispatch("density", [call(f"vdsl_vol{i}_density") for i in range(n)], True))
+    if d.vector is not None and d.vector.guard:
+        parts.append(_density_batch(d.vector, [vectorisable(ssas[f"vdsl_vol{i}_density"], d.vector)
+                                               for i in range(n)]))
     if eff.scatter:
         parts.append(_dispatch("color", [call(f"vdsl_vol{i}_color") for i in range(n)], False))
     if eff.emission:

@@ -53,7 +53,13 @@ from vdsl.ir.primitives import PRIMITIVES
 
 DEFAULT_CELLS = 32          # cells along the longest axis of a volume's box
 MAX_CELLS = 256
-DEFAULT_REFINE = 2          # an undecided cell is split 2x2x2 this many times before it counts
+DEFAULT_REFINE = 0          # an undecided cell is split 2x2x2 this many times before it counts
+                            # (off: on default.vol one split gains 2.5% of cells for 5x the build)
+# node-box evaluations a grid may cost (~1 us each in NumPy): a density this much larger than
+# the cells allow gets a coarser grid, and none below MIN_CELLS (csg.vol's redistanced shell,
+# ~800 interval nodes, took 170 s at 32^3 with refinement)
+WORK_BUDGET = 4_000_000
+MIN_CELLS = 8
 PAD_CELLS = 1.0 / 64.0      # cell padding, as a fraction of the cell (DDA and position rounding)
 PAD_ULPS = 64.0             # ... plus this many float32 ulps of the largest coordinate
 HEADER_WORDS = 16           # runtime_c/skip.h VDSL_SKIP_HEADER
@@ -608,12 +614,20 @@ class SkipGrid:
 def build_grid(density, lo, hi, cells: int = DEFAULT_CELLS, refine: int | None = None,
                centred: bool = True) -> SkipGrid | None:
     """The occupancy grid of a density (its IR root) over the float32 box [lo, hi], or None
-    where there is nothing to gain or prove (an infinite or flat box, no empty cell).
+    where there is nothing to gain or prove (an infinite or flat box, no empty cell, a density
+    too large for WORK_BUDGET even at MIN_CELLS).
     refine: how many times an undecided cell is split 2x2x2; centred: use centred forms."""
     lo32 = np.asarray(lo, np.float32)
     hi32 = np.asarray(hi, np.float32)
     ext = hi32.astype(np.float64) - lo32.astype(np.float64)
     if not (np.all(np.isfinite(ext)) and np.all(ext > 0)):
+        return None
+    plan = _plan(density)
+    refine = DEFAULT_REFINE if refine is None else int(refine)
+    # the cost budget: cells^3 boxes (x 8 per refinement, at most) times the nodes walked
+    cost = len(plan.outer) * (1 + 8 * refine)
+    cells = min(int(cells), int((WORK_BUDGET / cost) ** (1.0 / 3.0)))
+    if cells < MIN_CELLS:
         return None
     n = [max(1, int(math.ceil(cells * e / ext.max() - 1e-9))) for e in ext]
     h = (ext / n).astype(np.float32)
@@ -624,8 +638,6 @@ def build_grid(density, lo, hi, cells: int = DEFAULT_CELLS, refine: int | None =
     g = SkipGrid(lo32, h, tuple(n), np.ones((n[2], n[1], n[0]), bool))
     blo, bhi = g.cell_boxes()
     occ = np.ones(blo.shape[0], bool)
-    plan = _plan(density)
-    refine = DEFAULT_REFINE if refine is None else int(refine)
     step = 4096                                 # bounded memory on big IRs
     for s in range(0, blo.shape[0], step):
         occ[s:s + step] = ~_decide(plan, blo[s:s + step], bhi[s:s + step], refine, centred)

@@ -17,18 +17,23 @@ from pathlib import Path
 
 from vdsl.core.errors import InternalError
 
-CFLAGS = ["-std=c99", "-fPIC", "-shared", "-fno-math-errno", "-march=native", "-fopenmp-simd", "-DVDSL_USE_OMP_SIMD"]
+# -ffp-contract=off: no fused multiply-add, so C gives the bits of LLVM, NumPy and its own scalar
+# form (gcc's default in ISO C mode already; clang's is "on", within a statement)
+CFLAGS = ["-std=c99", "-fPIC", "-shared", "-fno-math-errno", "-ffp-contract=off", "-march=native",
+          "-fopenmp-simd", "-DVDSL_USE_OMP_SIMD"]
 if platform.machine() in ("x86_64", "AMD64"):
     # gcc keeps to 256-bit vectors on AVX-512 machines unless asked; fields are pure
     # arithmetic, so the wide registers win (Prospero: 1.3x)
     CFLAGS.append("-mprefer-vector-width=512")
-# gcc's optimiser is superlinear on very long functions: a 7,500-operation field takes ~20 s at
-# -O2 and ~3 s at -O1 for ~15% slower code. Sources above this size build at -O1, without the
-# loop vectoriser: the `omp simd` batch loop would still have it if-convert the whole body (a
-# third of the build of Prospero's 750 KB gradient, 64 s -> 33 s here) only to leave the loop
-# scalar ("control flow in loop"), the same code either way.
+# Generated fields are explicitly SIMD and long bodies come split into functions of ~1,000
+# operations (codegen/cstyle.py), so -O2 buys nothing over -O1 there (Prospero 1024^2: the same
+# 222 ms) while costing twice the build. Sources above this size build at -O1, without the loop
+# vectoriser (nothing left for it; the scalar `omp simd` form would have it if-convert the whole
+# body only to leave the loop scalar) and without dead-store elimination: the stores between
+# the parts of a split body are all live, and walking them was a third of the build of
+# Prospero's gradient (9.1 s -> 6.9 s user here).
 LARGE_SOURCE = 400_000
-LARGE_FLAGS = ["-O1", "-fno-tree-loop-vectorize"]
+LARGE_FLAGS = ["-O1", "-fno-tree-loop-vectorize", "-fno-tree-dse", "-fno-dse"]
 _loaded: dict[str, ctypes.CDLL] = {}
 
 
