@@ -35,6 +35,14 @@ typedef struct job {
     pthread_mutex_t lock;
     pthread_cond_t committed;
     int err;
+    /* template mask (particles.h): its cells' inverse size, and for max (min) a value no sample
+     * of the grid is below (above) during the stamp, when one is known */
+    real mask_inv[3];
+    real *mask_abs;                   /* per cell: min |T| (0 unless L > 0 or H < 0) */
+    uint8_t *mask_zero;               /* per cell: T == 0 (L == H == 0) */
+    int mask_blend;                   /* 1 add, 2 max, 3 min (with a known floor/ceiling), else 0 */
+    int has_floor;                    /* background and grid values all finite, within +-1e30 */
+    real floor_v, ceil_v;
 } job;
 
 static real blend1(int blend, real alpha, real g, real f)
@@ -311,6 +319,24 @@ static void load_block(worker *W, int32_t q)
     /* allocated blocks were copied in at the start of the region, under the lock */
 }
 
+/* One blend over the batch: the blend is chosen once per batch, not per sample (the same
+ * operations per sample as blend1). */
+#define FLUSH_LOOP(BLEND_EXPR)                                                                  \
+    for (e = 0; e < W->nbatch; e++) {                                                           \
+        const int32_t o = W->off[e];                                                            \
+        real v = W->mult[e] * W->out[e], old, nv;                                               \
+        if (band > 0 && !(v < band && v > -band))                                               \
+            continue;                                                                           \
+        v = finite_or(W, v, bg);                                                                \
+        old = W->buf[o];                                                                        \
+        nv = finite_or(W, (BLEND_EXPR), bg);                                                    \
+        if (nv != old) {                                                                        \
+            W->buf[o] = nv;                                                                     \
+            W->state[o >> shift] = 2;                                                           \
+            W->changed++;                                                                       \
+        }                                                                                       \
+    }
+
 static void flush(worker *W)
 {
     const job *J = W->J;
@@ -318,27 +344,22 @@ static void flush(worker *W)
     const real bg = J->g->h.background[0];
     const int blend = ps->blend;
     const real alpha = ps->alpha, band = ps->band;
+    const int shift = 3 * W->lb;
     int32_t e;
     if (W->nbatch == 0)
         return;
     J->tmpl(W->nbatch, W->xyz, W->out);
     W->evaluated += W->nbatch;
-    for (e = 0; e < W->nbatch; e++) {
-        const int32_t o = W->off[e];
-        real v = W->mult[e] * W->out[e], old, nv;
-        if (band > 0 && !(v < band && v > -band))
-            continue;
-        v = finite_or(W, v, bg);
-        old = W->buf[o];
-        nv = finite_or(W, blend1(blend, alpha, old, v), bg);
-        if (nv != old) {
-            W->buf[o] = nv;
-            W->state[o >> (3 * W->lb)] = 2;
-            W->changed++;
-        }
+    switch (blend) {
+    case VDSL_BLEND_ADD: FLUSH_LOOP(old + v) break;
+    case VDSL_BLEND_REPLACE: FLUSH_LOOP(v) break;
+    case VDSL_BLEND_MAX: FLUSH_LOOP(v > old ? v : old) break;
+    case VDSL_BLEND_MIN: FLUSH_LOOP(v < old ? v : old) break;
+    default: FLUSH_LOOP(blend1(blend, alpha, old, v)) break;
     }
     W->nbatch = 0;
 }
+#undef FLUSH_LOOP
 
 static int32_t buf_offset(const worker *W, int64_t li, int64_t lj, int64_t lk)
 {
@@ -355,6 +376,59 @@ static void touch(worker *W, int32_t o)
         load_block(W, q);
 }
 
+/* The mask test (particles.h) of one sample in mask cell `cell` (-1: none) of a particle whose
+ * values are v = mult * T: 1 when v provably leaves the grid unchanged. fl(mult * T) lies
+ * between fl(mult * L) and fl(mult * H) (rounding is monotone), so |v| >= fl(|mult| * A) with A
+ * = min |T| over the cell, and v <= fl(mult * H) (mult >= 0) or fl(mult * L) (mult < 0). */
+typedef struct mask_test {
+    real amult;                       /* |mult| */
+    const real *bound;                /* H or L: the bound giving v's maximum (max) / minimum (min) */
+    real bmult;
+} mask_test;
+
+static inline int masked_out(const job *J, const mask_test *M, int64_t cell)
+{
+    const vdsl_particle_stamp *ps = J->ps;
+    if (cell < 0)
+        return 0;
+    if (ps->band > 0 && M->amult * J->mask_abs[cell] >= ps->band)
+        return 1;     /* outside the band: never written */
+    switch (J->mask_blend) {
+    case 1: return J->mask_zero[cell];                           /* g + 0 == g */
+    case 2: return M->bmult * M->bound[cell] <= J->floor_v;     /* max(g, v) == g */
+    case 3: return M->bmult * M->bound[cell] >= J->ceil_v;      /* min(g, v) == g */
+    default: return 0;
+    }
+}
+
+static void mask_setup(const job *J, mask_test *M, real mult)
+{
+    const vdsl_particle_stamp *ps = J->ps;
+    M->amult = mult < 0 ? -mult : mult;
+    M->bmult = mult;
+    if (J->mask_blend == 2)
+        M->bound = mult >= 0 ? ps->mask_hi : ps->mask_lo;
+    else
+        M->bound = mult >= 0 ? ps->mask_lo : ps->mask_hi;
+}
+
+static int64_t mask_axis(const job *J, int d, real y)
+{
+    const real t = (y - J->ps->mask_box_lo[d]) * J->mask_inv[d];
+    if (!(t >= 0 && t < (real)J->ps->mask_n[d]))
+        return -1;
+    return (int64_t)t;
+}
+
+static int64_t mask_cell(const job *J, const real *y)
+{
+    const int32_t *n = J->ps->mask_n;
+    const int64_t a = mask_axis(J, 0, y[0]), b = mask_axis(J, 1, y[1]), c = mask_axis(J, 2, y[2]);
+    if (a < 0 || b < 0 || c < 0)
+        return -1;
+    return a + n[0] * (b + (int64_t)n[1] * c);
+}
+
 static void stamp_particle(worker *W, int64_t p, const int64_t *c0, const int64_t *c1)
 {
     const job *J = W->J;
@@ -367,25 +441,142 @@ static void stamp_particle(worker *W, int64_t p, const int64_t *c0, const int64_
     const real w = ps->weight ? ps->weight[p] : (real)1;
     const real mult = ps->value_power != 0 ? w * s : w;
     const real padl = ps->pad * inv_s;
+    const int use_mask = ps->mask_lo && mult <= VALUE_MAX && mult >= -VALUE_MAX;
     real ylo[3], yhi[3];
     int64_t i, j, k;
+    mask_test M;
+    mask_setup(J, &M, mult);
     for (i = 0; i < 3; i++) {
         ylo[i] = ps->support_lo[i] - padl;
         yhi[i] = ps->support_hi[i] + padl;
+    }
+    if (!J->fr) {
+        /* rectangular grids: x, d = x - p and each term of R^T d depend on one index, so they
+         * are computed once per row, column and slice (the same operations in the same order
+         * as per sample: the same bits), and so are the buffer offsets and, without a
+         * rotation, y, its box test and its mask cell */
+        const int lb = W->lb;
+        const int32_t m = (1 << lb) - 1;
+        real t[3][3][REGION], yy[3][REGION];
+        int32_t off[3][REGION];
+        int64_t mc[3][REGION];
+        uint8_t ok[3][REGION];
+        int64_t nax[3];
+        int d, e;
+        for (d = 0; d < 3; d++) {
+            nax[d] = c1[d] - c0[d];
+            for (e = 0; e < nax[d]; e++) {
+                const int64_t ii = c0[d] + e;
+                const int32_t li = (int32_t)(ii - W->base[d]);
+                const real x = h->origin[d] + ((real)ii + (real)0.5) * h->voxel_size[d];
+                const real dd = x - P[d];
+                const int32_t blk = li >> lb, loc = li & m;
+                if (R) {
+                    t[d][0][e] = R[3 * d] * dd;       /* the terms R[3d + c] * d_d of y_c */
+                    t[d][1][e] = R[3 * d + 1] * dd;
+                    t[d][2][e] = R[3 * d + 2] * dd;
+                } else {
+                    yy[d][e] = dd * inv_s;
+                    ok[d][e] = yy[d][e] >= ylo[d] && yy[d][e] <= yhi[d];
+                    mc[d][e] = use_mask ? mask_axis(J, d, yy[d][e]) : -1;
+                }
+                off[d][e] = (d == 0 ? blk * (int32_t)W->B3 + loc
+                             : d == 1 ? W->nb * blk * (int32_t)W->B3 + (loc << lb)
+                                      : W->nb * W->nb * blk * (int32_t)W->B3 + (loc << (2 * lb)));
+            }
+        }
+        if (!R) {
+            /* no rotation: y, its box test and its mask cell are per axis. The box test holds
+             * on one run [i0, i1) of each row (y_x is monotone in i); the row's blocks are
+             * touched in order at the run's start and each block boundary, which loads them in
+             * the order the per-sample touches did (the first touch decides it) */
+            const int32_t *mn = ps->mask_n;
+            int64_t i0 = 0, i1;
+            while (i0 < nax[0] && !ok[0][i0]) i0++;
+            i1 = i0;
+            while (i1 < nax[0] && ok[0][i1]) i1++;
+            for (i = i1; i < nax[0]; i++)
+                if (ok[0][i])
+                    i1 = -1;             /* not one run (cannot happen): per sample below */
+            for (k = 0; k < nax[2]; k++)
+                for (j = 0; j < nax[1]; j++) {
+                    const int32_t ojk = off[1][j] + off[2][k];
+                    const real *rowa = NULL;
+                    const uint8_t *rowz = NULL;
+                    const real *rowb = NULL;
+                    if (!(ok[1][j] && ok[2][k]))
+                        continue;
+                    if (use_mask && mc[1][j] >= 0 && mc[2][k] >= 0) {
+                        const int64_t rc = mn[0] * (mc[1][j] + (int64_t)mn[1] * mc[2][k]);
+                        rowa = J->mask_abs + rc;
+                        rowz = J->mask_zero + rc;
+                        rowb = M.bound + rc;
+                    }
+                    if (i1 >= 0) {
+                        for (i = i0; i < i1; i++)
+                            if (i == i0 || ((c0[0] + i - W->base[0]) & m) == 0)
+                                touch(W, ojk + off[0][i]);
+                    }
+                    for (i = 0; i < nax[0]; i++) {
+                        real *y;
+                        int64_t c;
+                        if (!ok[0][i])
+                            continue;
+                        if (i1 < 0)
+                            touch(W, ojk + off[0][i]);
+                        c = mc[0][i];
+                        if (rowa && c >= 0) {
+                            if (ps->band > 0 && M.amult * rowa[c] >= ps->band)
+                                continue;
+                            if (J->mask_blend == 1 ? rowz[c]
+                                : J->mask_blend == 2 ? M.bmult * rowb[c] <= J->floor_v
+                                : J->mask_blend == 3 ? M.bmult * rowb[c] >= J->ceil_v : 0)
+                                continue;
+                        }
+                        y = W->xyz + 3 * W->nbatch;
+                        y[0] = yy[0][i];
+                        y[1] = yy[1][j];
+                        y[2] = yy[2][k];
+                        W->off[W->nbatch] = ojk + off[0][i];
+                        W->mult[W->nbatch] = mult;
+                        if (++W->nbatch == BATCH)
+                            flush(W);
+                    }
+                }
+            return;
+        }
+        for (k = 0; k < nax[2]; k++)
+            for (j = 0; j < nax[1]; j++) {
+                const int32_t ojk = off[1][j] + off[2][k];
+                for (i = 0; i < nax[0]; i++) {
+                    real *y = W->xyz + 3 * W->nbatch;
+                    int32_t o;
+                    /* R^T d / s, summed in the per-sample order */
+                    y[0] = (t[0][0][i] + t[1][0][j] + t[2][0][k]) * inv_s;
+                    y[1] = (t[0][1][i] + t[1][1][j] + t[2][1][k]) * inv_s;
+                    y[2] = (t[0][2][i] + t[1][2][j] + t[2][2][k]) * inv_s;
+                    if (!(y[0] >= ylo[0] && y[0] <= yhi[0] && y[1] >= ylo[1] && y[1] <= yhi[1] &&
+                          y[2] >= ylo[2] && y[2] <= yhi[2]))
+                        continue;
+                    o = ojk + off[0][i];
+                    touch(W, o);   /* every sample of the box, as before: the same block order */
+                    if (use_mask && masked_out(J, &M, mask_cell(J, y)))
+                        continue;
+                    W->off[W->nbatch] = o;
+                    W->mult[W->nbatch] = mult;
+                    if (++W->nbatch == BATCH)
+                        flush(W);
+                }
+            }
+        return;
     }
     for (k = c0[2]; k < c1[2]; k++)
         for (j = c0[1]; j < c1[1]; j++)
             for (i = c0[0]; i < c1[0]; i++) {
                 real x[3], d[3], *y;
                 int32_t o;
-                if (J->fr) {
-                    vdsl_frustum_cell_to_world(J->fr, (real)i + (real)0.5, (real)j + (real)0.5,
-                                               (real)k + (real)0.5, x);
-                } else {
-                    x[0] = h->origin[0] + ((real)i + (real)0.5) * h->voxel_size[0];
-                    x[1] = h->origin[1] + ((real)j + (real)0.5) * h->voxel_size[1];
-                    x[2] = h->origin[2] + ((real)k + (real)0.5) * h->voxel_size[2];
-                }
+                vdsl_frustum_cell_to_world(J->fr, (real)i + (real)0.5, (real)j + (real)0.5,
+                                           (real)k + (real)0.5, x);
                 d[0] = x[0] - P[0];
                 d[1] = x[1] - P[1];
                 d[2] = x[2] - P[2];
@@ -405,6 +596,8 @@ static void stamp_particle(worker *W, int64_t p, const int64_t *c0, const int64_
                     continue;
                 o = buf_offset(W, i - W->base[0], j - W->base[1], k - W->base[2]);
                 touch(W, o);
+                if (use_mask && masked_out(J, &M, mask_cell(J, y)))
+                    continue;
                 W->off[W->nbatch] = o;
                 W->mult[W->nbatch] = mult;
                 if (++W->nbatch == BATCH)
@@ -668,13 +861,55 @@ int vdsl_particles_stamp(vdsl_grid *g, const vdsl_frustum *frustum, vdsl_batch_f
     J.fresh = h->kind != VDSL_GRID_DENSE && h->nblocks == 0;
     T = ps->threads < 1 ? 1 : (ps->threads > MAX_THREADS ? MAX_THREADS : ps->threads);
     if ((int64_t)T > ps->n) T = (int)ps->n;
+    if (ps->mask_lo) {
+        if (!ps->mask_hi || ps->splat)
+            return VDSL_ERR_ARG;
+        for (d = 0; d < 3; d++) {
+            if (ps->mask_n[d] < 1 || !(ps->mask_box_hi[d] > ps->mask_box_lo[d]))
+                return VDSL_ERR_ARG;
+            J.mask_inv[d] = (real)ps->mask_n[d] / (ps->mask_box_hi[d] - ps->mask_box_lo[d]);
+        }
+        {
+            /* the blend rules need every value the stamp meets to be finite (finite_or would
+             * rewrite a NaN or an overflow even under v = 0); max never lowers a sample (min
+             * never raises one): every value it meets is at least the lowest of the background
+             * and the grid's values (at most the highest) */
+            const real bg = h->background[0];
+            int64_t e2, len = J.fresh ? 0 : (int64_t)h->data_len;
+            J.has_floor = bg <= VALUE_MAX && bg >= -VALUE_MAX;
+            J.floor_v = J.ceil_v = bg;
+            for (e2 = 0; e2 < len && J.has_floor; e2++) {
+                const real v = g->data[e2];
+                if (!(v <= VALUE_MAX && v >= -VALUE_MAX)) J.has_floor = 0;
+                if (v < J.floor_v) J.floor_v = v;
+                if (v > J.ceil_v) J.ceil_v = v;
+            }
+        }
+        J.mask_blend = !J.has_floor ? 0 : ps->blend == VDSL_BLEND_ADD ? 1
+                       : ps->blend == VDSL_BLEND_MAX ? 2 : ps->blend == VDSL_BLEND_MIN ? 3 : 0;
+        {
+            const int64_t nc = (int64_t)ps->mask_n[0] * ps->mask_n[1] * ps->mask_n[2];
+            int64_t c;
+            J.mask_abs = (real *)malloc((size_t)nc * sizeof(real));
+            J.mask_zero = (uint8_t *)malloc((size_t)nc);
+            if (!J.mask_abs || !J.mask_zero) {
+                free(J.mask_abs); free(J.mask_zero);
+                return VDSL_ERR_NOMEM;
+            }
+            for (c = 0; c < nc; c++) {
+                const real L = ps->mask_lo[c], H = ps->mask_hi[c];
+                J.mask_abs[c] = L > 0 && L <= VALUE_MAX ? L : (H < 0 && H >= -VALUE_MAX ? -H : 0);
+                J.mask_zero[c] = L == 0 && H == 0;
+            }
+        }
+    }
 
     /* 1. count incidences per (thread chunk, region); 2. offsets in (region, chunk) order so
      * that each region lists its particles in index order; 3. fill */
     counts = (int64_t *)calloc((size_t)T * (size_t)J.nregions, sizeof(int64_t));
     J.start = (int64_t *)calloc((size_t)J.nregions + 1, sizeof(int64_t));
     if (!counts || !J.start) {
-        free(counts); free(J.start);
+        free(counts); free(J.start); free(J.mask_abs); free(J.mask_zero);
         return VDSL_ERR_NOMEM;
     }
     for (t = 0; t < T; t++) {
@@ -707,7 +942,7 @@ int vdsl_particles_stamp(vdsl_grid *g, const vdsl_frustum *frustum, vdsl_batch_f
     J.list = (int32_t *)malloc((size_t)(total > 0 ? total : 1) * sizeof(int32_t));
     J.order = (int64_t *)malloc((size_t)(regions > 0 ? regions : 1) * sizeof(int64_t));
     if (!J.list || !J.order) {
-        free(counts); free(J.start); free(J.list); free(J.order);
+        free(counts); free(J.start); free(J.list); free(J.order); free(J.mask_abs); free(J.mask_zero);
         return VDSL_ERR_NOMEM;
     }
     for (t = 1; t < T; t++)
@@ -723,7 +958,7 @@ int vdsl_particles_stamp(vdsl_grid *g, const vdsl_frustum *frustum, vdsl_batch_f
             J.order[J.nonempty++] = r;
     J.pending = (rslot **)calloc((size_t)(J.nonempty > 0 ? J.nonempty : 1), sizeof(rslot *));
     if (!J.pending) {
-        free(J.start); free(J.list); free(J.order);
+        free(J.start); free(J.list); free(J.order); free(J.mask_abs); free(J.mask_zero);
         return VDSL_ERR_NOMEM;
     }
 
@@ -759,5 +994,6 @@ int vdsl_particles_stamp(vdsl_grid *g, const vdsl_frustum *frustum, vdsl_batch_f
     pthread_cond_destroy(&J.committed);
     pthread_mutex_destroy(&J.lock);
     free(J.start); free(J.list); free(J.order); free(J.pending);
+    free(J.mask_abs); free(J.mask_zero);
     return err ? err : J.err;
 }

@@ -43,6 +43,15 @@ typedef struct vdsl_particle_stamp {
     int32_t splat;
     int32_t threads;
     int32_t pad0;
+    /* optional template mask (NULL = none): float bounds [mask_lo, mask_hi] of T over the cells
+     * of a local box cut into mask_n cells (x fastest), proven by interval analysis (each cell
+     * padded against rounding; -inf/inf where nothing is proven). A sample whose y falls in a
+     * cell where v provably leaves the grid unchanged (|v| >= band, or v = 0 for add, v <= every
+     * value for max, >= for min) is not evaluated: the grid is the same bit for bit. */
+    const vdsl_grid_real *mask_lo, *mask_hi;
+    vdsl_grid_real mask_box_lo[3], mask_box_hi[3];
+    int32_t mask_n[3];
+    int32_t pad1;
 } vdsl_particle_stamp;
 
 /* stats (nullable, 4 entries): samples evaluated, samples changed, particles that touch the

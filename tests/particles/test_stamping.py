@@ -363,3 +363,77 @@ def test_language_errors_point_at_the_script():
     with pytest.raises(VolError) as e:
         vdsl.loads(PSRC.format(blend="add").replace("band = 3)", ")"), particles={"pts": _pts()}).field("merged", "numpy")
     assert "band" in str(e.value)
+
+
+# ---- the template mask (runtime_c/particles.h: cells where v provably changes nothing) ------
+
+
+def _ir_templates():
+    from vdsl.ir import build as B
+    from vdsl.ir.node import VARS
+    x, y, z = VARS
+    r2 = B.add(B.add(B.mul(x, x), B.mul(y, y)), B.mul(z, z))
+    sdf = B.sub(1.0, B.sqrt(r2))
+    fog = B.mul(B.max_(B.sub(1.0, r2), 0.0), B.add(B.add(1.2, B.mul(0.5, x)), B.mul(-0.3, B.mul(y, z))))
+    return {"sdf": sdf, "fog": fog}
+
+
+def _compiled(node):
+    from vdsl.backends.c import compile_c
+    from vdsl.codegen.emit import FieldIR
+    return compile_c([FieldIR("stamp", "scalar", (node,), None)], "float32")
+
+
+def test_template_mask_bounds_hold_at_random_points_of_every_cell():
+    from vdsl.scene.stamping import template_mask
+    for name, node in _ir_templates().items():
+        exe = _compiled(node)
+        blo, bhi, L, H = template_mask(node, (-1,) * 3, (1,) * 3, 0.7, cells=12)
+        n = L.shape[0]
+        rng = np.random.default_rng(4)
+        idx = rng.integers(0, n, (20000, 3))                      # (x, y, z) cell indices
+        cw = (np.asarray(bhi) - np.asarray(blo)) / n
+        pts = (np.asarray(blo) + (idx + rng.uniform(-0.12, 1.12, idx.shape)) * cw).astype(np.float32)
+        v = np.asarray(exe.run("vdsl_stamp", pts.astype(np.float64))).reshape(-1)
+        lo, hi = L[idx[:, 2], idx[:, 1], idx[:, 0]], H[idx[:, 2], idx[:, 1], idx[:, 0]]
+        assert np.all((v >= lo) & (v <= hi)), name
+        # and it proves something: |T| >= 0.5 (sdf) or T == 0 (fog) over a good part of the box
+        prov = (np.minimum(np.abs(L), np.abs(H)) >= 0.5) & (L * H > 0) if name == "sdf" else (L == 0) & (H == 0)
+        assert prov.mean() > 0.2, name
+
+
+@pytest.mark.parametrize("case", ["sdf-band-max", "sdf-band-rotated", "fog-add", "fog-max",
+                                  "fog-min", "fog-add-dense", "fog-max-frustum"])
+def test_masked_and_unmasked_stamps_give_the_same_grid(case):
+    """The mask never drops a sample that would change the grid: same bytes, fewer evaluations."""
+    from vdsl.scene.stamping import template_mask
+    rng = np.random.default_rng(12)
+    n = 300
+    P = rng.uniform(0.0, 1.0, (n, 3))
+    s = rng.uniform(2.5, 6.0, n) / 64
+    R = rotations(rng.normal(size=(n, 3))) if case != "sdf-band-max" else None
+    w = rng.uniform(0.5, 1.5, n) * np.where(rng.random(n) < 0.3, -1, 1) if "fog" in case else None
+    node = _ir_templates()["sdf" if "sdf" in case else "fog"]
+    exe = _compiled(node)
+    blend = "max" if "sdf" in case else case.split("-")[1]
+    band = 3 / 64 if "sdf" in case else 0.0
+    pad = band
+    bg = -band if band else 0.0
+    mask = template_mask(node, (-1,) * 3, (1,) * 3, pad / s.min())
+    out = []
+    for m in (None, mask):
+        if case.endswith("frustum"):
+            fr = Frustum((0.5, 0.5, 3.0), (0, 0, -1), (0, 1, 0), 30.0, 1.0, 1.5, 3.5, (60, 60, 48))
+            g = Grid(fr.res, "sparse2", block=4, frustum=fr, background=bg)
+        else:
+            g = Grid((70, 70, 70), "dense" if "dense" in case else "sparse2", block=4,
+                     voxel_size=1 / 64, background=bg)
+        if blend == "max" and "sdf" not in case:   # content before: the floor is min(bg, grid)
+            g.stamp_particles(exe.address("vdsl_stamp"), P[:20], scale=s[:20], blend="add", threads=1)
+        st = g.stamp_particles(exe.address("vdsl_stamp"), P, scale=s, rotation=R, weight=w,
+                               sdf=bool(band), band=band, pad=pad, blend=blend, threads=2, mask=m)
+        out.append((_fingerprint(g), st))
+    assert out[0][1]["changed"] > 1000
+    assert out[0][0] == out[1][0]
+    assert out[1][1]["changed"] == out[0][1]["changed"]
+    assert out[1][1]["evaluated"] < 0.8 * out[0][1]["evaluated"]

@@ -72,7 +72,9 @@ def particle_stamp_struct(double: bool):
                     ("support_lo", R * 3), ("support_hi", R * 3), ("pad", R),
                     ("value_power", R), ("band", R), ("alpha", R), ("value_scale", R),
                     ("blend", C.c_int32), ("splat", C.c_int32), ("threads", C.c_int32),
-                    ("pad0", C.c_int32)]
+                    ("pad0", C.c_int32), ("mask_lo", C.POINTER(R)), ("mask_hi", C.POINTER(R)),
+                    ("mask_box_lo", R * 3), ("mask_box_hi", R * 3), ("mask_n", C.c_int32 * 3),
+                    ("pad1", C.c_int32)]
     return ParticleStamp
 
 
@@ -458,7 +460,8 @@ class Grid:
     def stamp_particles(self, template, positions, *, scale=None, rotation=None, weight=None,
                         support=((-1.0,) * 3, (1.0,) * 3), pad: float = 0.0, sdf: bool = False,
                         band: float = 0.0, blend: str = "add", alpha: float = 0.5,
-                        splat: bool = False, amount: float = 1.0, threads: int | None = None) -> dict:
+                        splat: bool = False, amount: float = 1.0, threads: int | None = None,
+                        mask=None) -> dict:
         """Stamp one template per particle (seed 4.6; runtime_c/particles.h): at every sample x
         in particle i's bound, g = blend(g, w_i s_i^(1 if sdf) T(R_i^T (x - p_i) / s_i)),
         particles in index order. template: as for stamp() (address, ctypes or Python);
@@ -466,7 +469,10 @@ class Grid:
         (n,) or None; support: the local box outside which T leaves the grid unchanged; pad: a
         world distance added around each bound; band > 0: write only |v| < band. splat: spread
         w_i * amount over the 8 samples around p_i (trilinear weights) instead. The same grid,
-        bit for bit, for any thread count. Returns the runtime's counts."""
+        bit for bit, for any thread count. mask: None or (box_lo, box_hi, lo, hi), lo/hi
+        (nz, ny, nx) proven bounds of T over the cells of the local box (particles.h; built by
+        scene/stamping.template_mask): samples it proves unchanged are not evaluated. Returns
+        the runtime's counts."""
         if self.channels != 1:
             raise ValueError("stamp_particles: float grids only (stamp colour per channel)")
         dt, R = self.dtype, self._R
@@ -491,6 +497,13 @@ class Grid:
         ps.pad, ps.value_power, ps.band = float(pad), 1.0 if sdf else 0.0, float(band)
         ps.alpha, ps.value_scale = float(alpha), float(amount)
         ps.blend, ps.splat = BLENDS[blend], int(bool(splat))
+        if mask is not None:
+            mlo, mhi = (np.ascontiguousarray(np.asarray(a, dtype=dt)) for a in mask[2:])
+            keep += [mlo, mhi]
+            ps.mask_lo, ps.mask_hi = _ptr(mlo, R), _ptr(mhi, R)
+            ps.mask_box_lo[:] = [float(v) for v in mask[0]]
+            ps.mask_box_hi[:] = [float(v) for v in mask[1]]
+            ps.mask_n[:] = [mlo.shape[2], mlo.shape[1], mlo.shape[0]]
         import os
         ps.threads = int(threads or os.cpu_count() or 1)
         fp, keep1 = (None, None) if splat else _fnptr(template, batch_fn_type(self.double), self._wrap_field)

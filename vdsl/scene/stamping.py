@@ -358,11 +358,15 @@ def _particle_stamper(lowerer, args) -> FieldValue:
                 amount = float(np.asarray(exe.run("vdsl_stamp", np.zeros((1, 3)))).reshape(-1)[0])
             replaced = nonfinite_replaced()
             t0 = time.perf_counter()
+            mask = None
+            if not splat and (band_w > 0 or blend.mode in ("add", "max", "min")):
+                mask = template_mask(c, lo, hi, pad / float(np.min(scale)) if scale is not None
+                                     and n else pad)
             grid.stamp_particles(exe.address("vdsl_stamp"), P, scale=None if splat else scale,
                                  rotation=R, weight=weight, support=(lo, hi), pad=pad, sdf=sdf,
                                  band=band_w, blend=BLEND_NAMES[blend.mode],
                                  alpha=blend.alpha if blend.alpha is not None else 0.5,
-                                 splat=splat, amount=amount)
+                                 splat=splat, amount=amount, mask=mask)
             STAMP_SECONDS[0] += time.perf_counter() - t0
             _warn_replaced(nonfinite_replaced() - replaced)
             grid._exe = exe
@@ -371,6 +375,47 @@ def _particle_stamper(lowerer, args) -> FieldValue:
         point = frustum_cells(fr) if frustum else VARS
         comps.append(_gridded(grid, spec, args, point, voxel))
     return FieldValue(kind, tuple(comps))
+
+
+MASK_CELLS = 32   # template mask cells per axis (0: no mask)
+
+
+def template_mask(node, lo, hi, pad_local, cells=None):
+    """The template mask of runtime_c/particles.h: the local box [lo - pad_local, hi +
+    pad_local] (pad_local: the largest pad / s over the particles) cut into cells^3 cells, and
+    per cell float32 bounds [L, H] of the compiled float32 template at any float32 point of
+    the cell, from scene/skipping.float32_bounds (interval rules widened by each operation's
+    float32 error). Cells are padded by 1/8 of their width so that a y the runtime files into
+    a cell by rounded arithmetic still lies in the box bounded; a cell where NaN or overflow is
+    possible gets [-inf, inf] (nothing proven). Returns (box_lo, box_hi, L, H), L and H
+    (nz, ny, nx) float32 rounded outward, or None (no mask)."""
+    from vdsl.scene.skipping import float32_bounds
+    cells = MASK_CELLS if cells is None else cells
+    if cells <= 0 or not math.isfinite(pad_local):
+        return None
+    blo = np.asarray(lo, np.float64) - pad_local
+    bhi = np.asarray(hi, np.float64) + pad_local
+    ext = bhi - blo
+    if not (np.all(np.isfinite(ext)) and np.all(ext > 0)):
+        return None
+    blo, bhi = blo - 1e-3 * ext - 1e-6, bhi + 1e-3 * ext + 1e-6   # the particles' boxes, rounded
+    cw = (bhi - blo) / cells
+    k = np.arange(cells)
+    kz, ky, kx = np.meshgrid(k, k, k, indexing="ij")            # x fastest, as the runtime
+    idx = np.stack([kx.ravel(), ky.ravel(), kz.ravel()], 1)
+    clo = blo + (idx - 0.125) * cw
+    chi = blo + (idx + 1.125) * cw
+    with np.errstate(all="ignore"):
+        up, nan1 = float32_bounds(node, clo, chi)
+        negup, nan2 = float32_bounds(B.neg(node), clo, chi)
+    L, H = -np.asarray(negup, np.float64), np.asarray(up, np.float64)
+    bad = np.asarray(nan1) | np.asarray(nan2) | ~np.isfinite(L) | ~np.isfinite(H) | ~(L <= H)
+    L, H = np.where(bad, -np.inf, L), np.where(bad, np.inf, H)
+    L32, H32 = L.astype(np.float32), H.astype(np.float32)
+    L32 = np.where(L32.astype(np.float64) > L, np.nextafter(L32, np.float32(-np.inf)), L32)
+    H32 = np.where(H32.astype(np.float64) < H, np.nextafter(H32, np.float32(np.inf)), H32)
+    shape = (cells, cells, cells)
+    return tuple(blo), tuple(bhi), L32.reshape(shape), H32.reshape(shape)
 
 
 def _particle_extent(P, scale, R, lo, hi, pad, splat, voxel):
