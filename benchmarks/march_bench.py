@@ -35,6 +35,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from benchmarks._machine import load_line, machine_line  # noqa: E402
 from vdsl.formats.image import read_exr  # noqa: E402
 from vdsl.model.values import Phase, Shadow
 from vdsl.runtime import march as M  # noqa: E402
@@ -156,6 +157,8 @@ def main():
     ap.add_argument("-o", "--out", default=str(ROOT / "out" / "bench_march"))
     args = ap.parse_args()
     w, h = map(int, args.res.split("x"))
+    print(machine_line(), flush=True)      # figures from another machine are never compared bare
+    load0 = load_line()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
 
@@ -178,7 +181,8 @@ def main():
     cam = M.Camera(eye=EYE, look_at=LOOK, up=(0, 1, 0), fov=math.radians(FOV), near=0.001)
     st = M.RenderSettings(width=w, height=h, step=args.step_vox * H, shadow_step=3 * args.step_vox * H,
                           kappa=(ABSORB + SCATTER) / H, threshold=math.sqrt(CUTOFF / 3))
-    results = {"res": f"{w}x{h}", "grid": f"{N}^3", "active_voxels": active,
+    results = {"machine": machine_line(), "load_start": load0,
+               "res": f"{w}x{h}", "grid": f"{N}^3", "active_voxels": active,
                "step_voxels": args.step_vox, "vdb_wall_s": vdb_times, "vdb_render_s": vdb_rt}
     imgs = {}
     for backend in ("c", "opencl"):
@@ -222,6 +226,7 @@ def main():
     results["diff_c_dsm_vs_c_march"] = diff(imgs["c_dsm"], imgs["c"])
     med = {k: statistics.median(v) for k, v in results.items() if k.endswith("_s") and v}
     results["median_s"] = med
+    results["load_end"] = load_line()
     (out / "results.json").write_text(json.dumps(results, indent=2))
     print(json.dumps(results, indent=2))
     print(log[-1500:])

@@ -126,4 +126,4 @@ def test_render_stats_lists_every_phase(tmp_path):
             "--width", "16", "--height", "12", "--stats")
     assert r.returncode == 0, r.stderr
     phases = [line.split()[0] for line in r.stderr.splitlines() if line.strip()]
-    assert phases == ["compile", "stamp", "dsm", "march", "write", "total"]
+    assert phases == ["backend", "compile", "stamp", "dsm", "march", "write", "total"]

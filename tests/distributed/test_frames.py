@@ -113,7 +113,8 @@ def test_cli_sequence_on_local_cluster_with_tiles(scene_file, tmp_path, capsys):
     import vdsl
     from vdsl.formats.image import read_exr
     rc, err = _run(["render", str(scene_file), "--frames", "1-3:2", "--workers", "2", "--tiles",
-                    "2x2", "-o", str(tmp_path / "w.####.exr"), "--stats", "-D", "speed=2"], capsys)
+                    "2x2", "-o", str(tmp_path / "w.####.exr"), "--stats", "-D", "speed=2",
+                    "--backend", "c"], capsys)     # vdsl.render's backend (the CLI's default may differ)
     assert rc == 0, err
     assert "2 frames (4 tiles each) on 2 worker(s), local-cluster" in err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["w.0001.exr", "w.0003.exr"]

@@ -27,7 +27,7 @@ def test_frame_param_is_predeclared(tmp_path):
     assert vdsl.loads(SCENE, frame=3).params["frame"] == 3.0
     from vdsl.cli import main
     out = tmp_path / "one.exr"
-    assert main(["render", "-D", "frame=3", str(_write(tmp_path)), "-o", str(out)]) == 0
+    assert main(["render", "-D", "frame=3", str(_write(tmp_path)), "-o", str(out), "--backend", "c"]) == 0
     assert np.array_equal(read_exr(out).rgba, _reference(3))
 
 

@@ -1,4 +1,4 @@
-"""`vdslc bench fields|accuracy`: runs the benchmark scripts of the checkout's benchmarks/.
+"""`vdslc bench fields|compile|accuracy`: runs the benchmark scripts of the checkout's benchmarks/.
 
 Benchmarks are not part of the installed package (they need the checkout's data and write its
 docs), so this looks for benchmarks/ beside the vdsl package.
@@ -11,7 +11,7 @@ from pathlib import Path
 
 from vdsl.core.errors import VolError
 
-SCRIPTS = {"fields": "fields_bench", "accuracy": "accuracy"}
+SCRIPTS = {"fields": "fields_bench", "compile": "compile_bench", "accuracy": "accuracy"}
 
 
 def run_bench(what: str, quick: bool = False, out: str = "out/bench") -> int:

@@ -33,6 +33,8 @@ def cmd_check(args) -> int:
     prog = _load(args)
     width = max((len(n) for n, _ in describe(prog.checked)), default=0)
     for name, kind in describe(prog.checked):
+        if kind == "particles":
+            kind = prog.particle_summary(name)      # 'particles  N points: attributes'
         print(f"{name:<{width}}  {kind}")
     return 0
 
@@ -83,6 +85,9 @@ def cmd_eval(args) -> int:
 
 
 def cmd_render(args) -> int:
+    from vdsl.cli.render import resolve_backend
+    if not resolve_backend(args):
+        return 2
     if (args.frames is not None or args.tiles is not None or args.scheduler is not None
             or args.workers is not None):
         from vdsl.cli.render import render_frames   # docs/distributed.md
@@ -150,7 +155,9 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("render", help="render the scene to an EXR image")
     common(r)
     r.add_argument("-o", "--output", required=True, help="OUT.exr")
-    r.add_argument("--backend", choices=["c", "opencl", "llvm"], default="c")
+    r.add_argument("--backend", choices=["c", "opencl", "llvm"], default=None,
+                   help="default: the fastest available here (vdsl/rendering/backend_choice.py; "
+                        "--stats says which ran and why)")
     r.add_argument("--width", type=int)
     r.add_argument("--height", type=int)
     r.add_argument("--preview", help="also write a tone-mapped PNG here")
@@ -177,7 +184,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.set_defaults(fn=cmd_render)
 
     b = sub.add_parser("bench", help="benchmarks and the accuracy/time study")
-    b.add_argument("what", choices=["fields", "accuracy"])
+    b.add_argument("what", choices=["fields", "compile", "accuracy"])
     b.add_argument("--quick", action="store_true")
     b.add_argument("-o", "--output", default="out/bench")
     b.set_defaults(fn=cmd_bench)

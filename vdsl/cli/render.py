@@ -14,6 +14,27 @@ from vdsl.rendering.sequence import (FrameSpecError, SchedulerUnreachable, Seque
                                      output_paths, parse_frames, parse_tiles, render_sequence)
 
 
+def resolve_backend(args) -> bool:
+    """Fill args.backend (the fastest available when --backend is absent) and args.backend_why
+    (what --stats prints); False, after saying why on stderr, when no backend can run here.
+    Resolved once here, so that every tile and frame of a sequence renders with the same one."""
+    if args.backend is not None:
+        args.backend_why = "given with --backend"
+        return True
+    from vdsl.rendering.backend_choice import default_backend
+    try:
+        args.backend, args.backend_why = default_backend()
+    except RuntimeError as exc:
+        print(f"vdslc: error: {exc}", file=sys.stderr)
+        return False
+    return True
+
+
+def backend_line(args) -> str:
+    """The --stats line naming the backend that ran, aligned with Timings.report's rows."""
+    return f"{'backend':<8} {args.backend} ({getattr(args, 'backend_why', 'given with --backend')})"
+
+
 def defines(items) -> dict[str, float]:
     """The -D NAME=VALUE options as script parameters."""
     return dict(parse_define(text) for text in items or ())
@@ -32,6 +53,7 @@ def render_frame(args) -> int:
     if img.nan_report:
         print(f"vdslc: warning: {img.nan_report}", file=sys.stderr)
     if args.stats:
+        print(backend_line(args), file=sys.stderr)
         print(timings.report(), file=sys.stderr)
     return 0
 
@@ -78,6 +100,7 @@ def render_frames(args) -> int:
         print(f"vdslc: note: removed {len(res.orphans_removed)} temporary file(s) left by "
               f"killed attempts", file=sys.stderr)
     if args.stats:
+        print(backend_line(args), file=sys.stderr)
         secs = sorted(r["seconds"] for r in res.records)
         print(f"{len(res.records)} frames ({res.tiles or 'no'} tiles each) on {res.workers} "
               f"worker(s), {res.mode}: {res.wall_seconds:.2f} s wall, median task "
