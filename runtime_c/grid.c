@@ -352,17 +352,6 @@ typedef struct stamp_ctx {
     int err;
 } stamp_ctx;
 
-static vdsl_grid_real blend1(int blend, vdsl_grid_real alpha, vdsl_grid_real g, vdsl_grid_real f)
-{
-    switch (blend) {
-    case VDSL_BLEND_ADD: return g + f;
-    case VDSL_BLEND_REPLACE: return f;
-    case VDSL_BLEND_MAX: return f > g ? f : g;
-    case VDSL_BLEND_MIN: return f < g ? f : g;
-    default: return g * alpha + f * ((vdsl_grid_real)1 - alpha);
-    }
-}
-
 static vdsl_grid_real sample_pos(const stamp_ctx *s, int axis, int64_t i)
 {
     const vdsl_grid_header *h = &s->g->h;
@@ -428,7 +417,7 @@ static void const_block(stamp_ctx *s, const int64_t *b, const vdsl_grid_real *cv
                 }
                 p = g->data + voxel_off(g, bn, i, j, k);
                 for (c = 0; c < ch; c++)
-                    p[c] = finite_or(blend1(s->blend, s->alpha, p[c], cval[c]), g->h.background[c]);
+                    p[c] = finite_or(vdsl_blend1(s->blend, s->alpha, p[c], cval[c]), g->h.background[c]);
             }
 }
 
@@ -477,7 +466,7 @@ static void eval_block(stamp_ctx *s, const int64_t *b)
             for (p = 0; p < n && !keep; p++)
                 for (c = 0; c < ch; c++) {
                     const vdsl_grid_real bg = h->background[c];
-                    if (blend1(s->blend, s->alpha, bg, s->vals[p * ch + c]) != bg) {
+                    if (vdsl_blend1(s->blend, s->alpha, bg, s->vals[p * ch + c]) != bg) {
                         keep = 1;
                         break;
                     }
@@ -496,7 +485,7 @@ static void eval_block(stamp_ctx *s, const int64_t *b)
         for (p = 0; p < n; p++) {
             vdsl_grid_real *d = base + s->offs[p];
             for (c = 0; c < ch; c++)
-                d[c] = finite_or(blend1(s->blend, s->alpha, d[c], s->vals[p * ch + c]), h->background[c]);
+                d[c] = finite_or(vdsl_blend1(s->blend, s->alpha, d[c], s->vals[p * ch + c]), h->background[c]);
         }
     }
 }
@@ -550,7 +539,7 @@ static void stamp_region(stamp_ctx *s, const int64_t *b0, const int64_t *b1)
             int64_t b[3];
             for (c = 0; c < ch; c++) {
                 cval[c] = bounds[2 * c];
-                if (blend1(s->blend, s->alpha, h->background[c], cval[c]) != h->background[c])
+                if (vdsl_blend1(s->blend, s->alpha, h->background[c], cval[c]) != h->background[c])
                     noop_on_bg = 0;
             }
             if (blend_is_identity(s, cval))

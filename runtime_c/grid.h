@@ -28,6 +28,20 @@ typedef void (*vdsl_interval_fn)(const vdsl_grid_real lo[3], const vdsl_grid_rea
 #define VDSL_BLEND_MIN 3
 #define VDSL_BLEND_ALPHA 4 /* g*alpha + f*(1 - alpha) */
 
+/* The blend of a stamped value f into the grid's value g (seed 4.6): the one rule of the grid
+   stamper (grid.c) and the particle stamper (particles.c). */
+static inline vdsl_grid_real vdsl_blend1(int blend, vdsl_grid_real alpha, vdsl_grid_real g,
+                                         vdsl_grid_real f)
+{
+    switch (blend) {
+    case VDSL_BLEND_ADD: return g + f;
+    case VDSL_BLEND_REPLACE: return f;
+    case VDSL_BLEND_MAX: return f > g ? f : g;
+    case VDSL_BLEND_MIN: return f < g ? f : g;
+    default: return g * alpha + f * ((vdsl_grid_real)1 - alpha);
+    }
+}
+
 #define VDSL_OK 0
 #define VDSL_ERR_ARG -1
 #define VDSL_ERR_NOMEM -2

@@ -45,17 +45,6 @@ typedef struct job {
     real floor_v, ceil_v;
 } job;
 
-static real blend1(int blend, real alpha, real g, real f)
-{
-    switch (blend) {
-    case VDSL_BLEND_ADD: return g + f;
-    case VDSL_BLEND_REPLACE: return f;
-    case VDSL_BLEND_MAX: return f > g ? f : g;
-    case VDSL_BLEND_MIN: return f < g ? f : g;
-    default: return g * alpha + f * ((real)1 - alpha);
-    }
-}
-
 static int64_t clamp64(double v, int64_t lo, int64_t hi)
 {
     if (!(v > (double)lo)) return lo;   /* NaN -> lo */
@@ -251,6 +240,22 @@ static void *bin_fill(void *arg)
 /* ---- one region ------------------------------------------------------------------------- */
 #define NSLOT 4                       /* region buffers per thread: finished regions wait in
                                        * them for their turn to commit while the thread goes on */
+/* fn(&bins[t]) for t < T, bins[t] on a thread of its own (bins[0] on this one); a thread that
+   cannot start runs here, so the result never depends on how many did. */
+static void fan_out(void *(*fn)(void *), bin_arg *bins, int T)
+{
+    pthread_t tid[MAX_THREADS];
+    int started[MAX_THREADS];
+    int t;
+    for (t = 1; t < T; t++)
+        started[t] = pthread_create(&tid[t], NULL, fn, &bins[t]) == 0;
+    for (t = 1; t < T; t++)
+        if (!started[t]) fn(&bins[t]);
+    fn(&bins[0]);
+    for (t = 1; t < T; t++)
+        if (started[t]) pthread_join(tid[t], NULL);
+}
+
 typedef struct rslot {
     real *buf;
     uint8_t *state;
@@ -320,7 +325,7 @@ static void load_block(worker *W, int32_t q)
 }
 
 /* One blend over the batch: the blend is chosen once per batch, not per sample (the same
- * operations per sample as blend1). */
+ * operations per sample as vdsl_blend1). */
 #define FLUSH_LOOP(BLEND_EXPR)                                                                  \
     for (e = 0; e < W->nbatch; e++) {                                                           \
         const int32_t o = W->off[e];                                                            \
@@ -355,7 +360,7 @@ static void flush(worker *W)
     case VDSL_BLEND_REPLACE: FLUSH_LOOP(v) break;
     case VDSL_BLEND_MAX: FLUSH_LOOP(v > old ? v : old) break;
     case VDSL_BLEND_MIN: FLUSH_LOOP(v < old ? v : old) break;
-    default: FLUSH_LOOP(blend1(blend, alpha, old, v)) break;
+    default: FLUSH_LOOP(vdsl_blend1(blend, alpha, old, v)) break;
     }
     W->nbatch = 0;
 }
@@ -634,7 +639,7 @@ static void splat_particle(worker *W, int64_t p, const int64_t *c0, const int64_
                 touch(W, o);
                 v = finite_or(W, amount * (wx * wy * wz), bg);
                 old = W->buf[o];
-                nv = finite_or(W, blend1(ps->blend, ps->alpha, old, v), bg);
+                nv = finite_or(W, vdsl_blend1(ps->blend, ps->alpha, old, v), bg);
                 if (nv != old) {
                     W->buf[o] = nv;
                     W->state[o >> (3 * W->lb)] = 2;
@@ -919,13 +924,7 @@ int vdsl_particles_stamp(vdsl_grid *g, const vdsl_frustum *frustum, vdsl_batch_f
         bins[t].count = counts + (int64_t)t * J.nregions;
         bins[t].touching = 0;
     }
-    for (t = 1; t < T; t++)
-        started[t] = pthread_create(&tid[t], NULL, bin_count, &bins[t]) == 0;
-    for (t = 1; t < T; t++)
-        if (!started[t]) bin_count(&bins[t]);
-    bin_count(&bins[0]);
-    for (t = 1; t < T; t++)
-        if (started[t]) pthread_join(tid[t], NULL);
+    fan_out(bin_count, bins, T);
     for (r = 0; r < J.nregions; r++) {
         J.start[r] = total;
         for (t = 0; t < T; t++) {
@@ -945,13 +944,7 @@ int vdsl_particles_stamp(vdsl_grid *g, const vdsl_frustum *frustum, vdsl_batch_f
         free(counts); free(J.start); free(J.list); free(J.order); free(J.mask_abs); free(J.mask_zero);
         return VDSL_ERR_NOMEM;
     }
-    for (t = 1; t < T; t++)
-        started[t] = pthread_create(&tid[t], NULL, bin_fill, &bins[t]) == 0;
-    for (t = 1; t < T; t++)
-        if (!started[t]) bin_fill(&bins[t]);
-    bin_fill(&bins[0]);
-    for (t = 1; t < T; t++)
-        if (started[t]) pthread_join(tid[t], NULL);
+    fan_out(bin_fill, bins, T);
     free(counts);
     for (r = 0, J.nonempty = 0; r < J.nregions; r++)
         if (J.start[r + 1] > J.start[r])

@@ -82,8 +82,9 @@ X, Y, Z = var("x"), var("y"), var("z")
 VARS = (X, Y, Z)
 
 
-def topo_order(roots) -> list[Node]:
-    """Every node reachable from roots, arguments before users (iterative, no recursion)."""
+def topo_order(roots, args=None) -> list[Node]:
+    """Every node reachable from roots, arguments before users (iterative, no recursion).
+    args(node): the nodes to visit below it (default node.args)."""
     seen: set[int] = set()
     order: list[Node] = []
     stack: list[tuple[Node, bool]] = [(r, False) for r in reversed(list(roots))]
@@ -96,7 +97,7 @@ def topo_order(roots) -> list[Node]:
             continue
         seen.add(id(node))
         stack.append((node, True))
-        for a in reversed(node.args):
+        for a in reversed(node.args if args is None else args(node)):
             if id(a) not in seen:
                 stack.append((a, False))
     return order

@@ -529,21 +529,7 @@ def _plan(root) -> _Plan:
         order = topo_order([root])
         perlin = {id(n): p for n in order if (p := _perlin_args(n)) is not None}
         # arguments before users, a Perlin node's arguments being its q nodes
-        seen: set[int] = set()
-        outer: list = []
-        stack = [(root, False)]
-        while stack:
-            n, done = stack.pop()
-            if done:
-                outer.append(n)
-                continue
-            if id(n) in seen:
-                continue
-            seen.add(id(n))
-            stack.append((n, True))
-            for a in reversed(perlin[id(n)][0] if id(n) in perlin else n.args):
-                if id(a) not in seen:
-                    stack.append((a, False))
+        outer = topo_order([root], lambda n: perlin[id(n)][0] if id(n) in perlin else n.args)
         plan = _PLANS[root] = _Plan(order, perlin, outer)
     return plan
 
