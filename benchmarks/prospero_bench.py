@@ -74,6 +74,11 @@ def tile_timings(prog, n: int = 1024, repeats: int = 20, threads=(1, 2), sizes=N
 # use. Its row loop runs on all cores (OpenMP), its pixel loop is left to gcc's vectoriser.
 
 PEER_FLAGS = ["-O3", "-march=native", "-ffast-math", "-fopenmp", "-shared", "-fPIC"]
+# Compiled with PEER_FLAGS, linked without -ffast-math: gcc 12 links crtfastmath.o into a
+# -ffast-math shared library, whose constructor sets flush-to-zero and denormals-are-zero in
+# MXCSR for the whole process that loads it, which would change every later float result in
+# the benchmark (and in a test process: hypothesis then refuses subnormals).
+PEER_LINK = ["-shared", "-fopenmp"]
 _VM_C = {"add": "{0} + {1}", "sub": "{0} - {1}", "mul": "{0} * {1}", "div": "{0} / {1}",
          "max": "fmaxf({0}, {1})", "min": "fminf({0}, {1})", "neg": "-{0}", "square": "{0} * {0}",
          "sqrt": "sqrtf({0})", "abs": "fabsf({0})", "exp": "expf({0})", "ln": "logf({0})",
@@ -125,12 +130,14 @@ def gcc_peer(n: int = 1024, repeats: int = 5, path: Path = PROSPERO, workdir: Pa
     tmp = Path(workdir or tempfile.mkdtemp(prefix="prospero-peer-"))
     (tmp / "peer.c").write_text(src)
     cc = os.environ.get("CC") or shutil.which("gcc") or "cc"
-    cmd = [cc, *PEER_FLAGS, str(tmp / "peer.c"), "-o", str(tmp / "peer.so"), "-lm"]
+    cmds = [[cc, *PEER_FLAGS, "-c", str(tmp / "peer.c"), "-o", str(tmp / "peer.o")],
+            [cc, *PEER_LINK, str(tmp / "peer.o"), "-o", str(tmp / "peer.so"), "-lm"]]
     t0 = time.perf_counter()
-    p = subprocess.run(cmd, capture_output=True, text=True)
+    for cmd in cmds:
+        p = subprocess.run(cmd, capture_output=True, text=True)
+        if p.returncode:
+            raise RuntimeError(f"the gcc peer did not build: {p.stderr[-2000:]}")
     compile_s = time.perf_counter() - t0
-    if p.returncode:
-        raise RuntimeError(f"the gcc peer did not build: {p.stderr[-2000:]}")
     lib = ctypes.CDLL(str(tmp / "peer.so"))
     lib.prospero_peer.argtypes = [ctypes.c_int, ctypes.c_void_p]
     img = np.empty((n, n), np.float32)

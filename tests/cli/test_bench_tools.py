@@ -59,6 +59,10 @@ def test_gcc_peer_computes_the_vm_image(tmp_path):
     assert r["instructions"] == 15 and r["compile_s"] > 0 and r["frame_s"] > 0
     # rows top to bottom, x, y over [-1, 1] as tiles.pixel_points; -ffast-math may reassociate
     np.testing.assert_allclose(r["image"], _reference(17), rtol=0, atol=2e-6)
+    # loading the peer left the process's float environment alone (no crtfastmath: flush-to-
+    # zero would read this subnormal as 0 from here on, in the benchmark and in this process)
+    tiny = np.array([1e-40], np.float32)
+    assert (tiny * np.float32(1.0))[0] != 0
 
 
 def test_probes_count_exclusive_time(monkeypatch):

@@ -16,12 +16,16 @@ import os
 import shutil
 
 # Fastest first, by time after compile (stamp + dsm + march), each example at its own settings
-# (benchmarks/render_backends.py; docs/performance.md, "Default render backend"). Since the C
-# backend emits explicit SIMD and the marcher batches its density calls (issue 16), C marches
-# as fast as LLVM (default.vol 1.36 s vs 1.43 s after compile, 2-core AMD EPYC, AVX2, quiet)
-# and compiles faster cold (2.5 s vs 3.6 s), and only C reuses its build cache across
-# processes (LLVM JIT-compiles again in every one). Revise this table, and only it, as the
-# backends change.
+# (benchmarks/render_backends.py; docs/performance.md, "Default render backend"; 2-core AMD
+# EPYC, AVX2, load 2-4), medians of 3:
+#                      c        llvm     opencl
+#   default.vol        1.12 s   1.81 s   5.31 s
+#   fig_11_1           0.71 s   1.14 s   1.63 s
+#   stamped.vol        8.83 s   8.16 s   6.59 s   (stamping on C in all three)
+# and summed over them c first on post-compile, warm wall, warm CPU and cold first render: the
+# C backend emits explicit SIMD and the marcher batches its density calls (issue 16), and only
+# C reuses its build cache across processes (LLVM JIT-compiles again in every one). Revise
+# this table, and only it, as the backends change.
 RENDER_ORDER: tuple[str, ...] = ("c", "llvm", "opencl")
 
 
