@@ -327,10 +327,11 @@ def to_markdown(mach: dict, pro: dict, pyro: dict, notes: list) -> str:
           "would be quadratic in long arithmetic chains (`llvm_jit.chain_work` above 6e5: of the "
           "examples only fig_11_5_cumulo's layer3 gradient, 33 s → 2.3 s CPU to compile in "
           "float32 on a 2-core AMD EPYC, its code 1.8× slower).",
-          "- **C**: brute force, the generated C99 compiled by cc (the field body forced inline "
-          "into the `omp simd` batch loop), on both cores."
-          " Sources above 400 KB build at `-O1 -fno-tree-loop-vectorize` (Prospero's 750 KB "
-          "gradient: 64 s → 33 s, the same code).",
+          "- **C**: brute force, the generated C99 compiled by cc on both cores: explicit SIMD "
+          "(the `c_simd` dialect, GCC vector types of VDSL_LANES = 8 float32 lanes on AVX2, 16 on "
+          "AVX-512), W points per step of the batch loop; bodies over 1,500 operations are split "
+          "into `noinline` parts, and sources above 400 KB build at `-O1 -fno-tree-dse -fno-dse` "
+          "(Prospero's gradient: 219 s → 13 s to build).",
           "- **OpenCL**: brute force on PoCL's CPU device (all cores), the `_batch_simd` kernel: "
           "each work-item evaluates 16 points as `float16` vectors (PoCL does not vectorise a "
           "long kernel across work-items itself); fields with an operation that has no vector "
