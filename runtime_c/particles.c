@@ -434,6 +434,25 @@ static int64_t mask_cell(const job *J, const real *y)
     return a + n[0] * (b + (int64_t)n[1] * c);
 }
 
+/* The sample y (its position in the particle's frame, already at W->xyz[nbatch]) at buffer
+   offset o: outside the support box [ylo, yhi] nothing; else its block is touched (every
+   sample of the box, so blocks are allocated in the same order with or without the mask) and,
+   unless the mask proves it leaves the grid unchanged, it joins the batch. */
+static inline void admit(worker *W, const job *J, const mask_test *M, int use_mask, const real *y,
+                         const real *ylo, const real *yhi, int32_t o, real mult)
+{
+    if (!(y[0] >= ylo[0] && y[0] <= yhi[0] && y[1] >= ylo[1] && y[1] <= yhi[1] &&
+          y[2] >= ylo[2] && y[2] <= yhi[2]))
+        return;
+    touch(W, o);
+    if (use_mask && masked_out(J, M, mask_cell(J, y)))
+        return;
+    W->off[W->nbatch] = o;
+    W->mult[W->nbatch] = mult;
+    if (++W->nbatch == BATCH)
+        flush(W);
+}
+
 static void stamp_particle(worker *W, int64_t p, const int64_t *c0, const int64_t *c1)
 {
     const job *J = W->J;
@@ -555,22 +574,11 @@ static void stamp_particle(worker *W, int64_t p, const int64_t *c0, const int64_
                 const int32_t ojk = off[1][j] + off[2][k];
                 for (i = 0; i < nax[0]; i++) {
                     real *y = W->xyz + 3 * W->nbatch;
-                    int32_t o;
                     /* R^T d / s, summed in the per-sample order */
                     y[0] = (t[0][0][i] + t[1][0][j] + t[2][0][k]) * inv_s;
                     y[1] = (t[0][1][i] + t[1][1][j] + t[2][1][k]) * inv_s;
                     y[2] = (t[0][2][i] + t[1][2][j] + t[2][2][k]) * inv_s;
-                    if (!(y[0] >= ylo[0] && y[0] <= yhi[0] && y[1] >= ylo[1] && y[1] <= yhi[1] &&
-                          y[2] >= ylo[2] && y[2] <= yhi[2]))
-                        continue;
-                    o = ojk + off[0][i];
-                    touch(W, o);   /* every sample of the box, as before: the same block order */
-                    if (use_mask && masked_out(J, &M, mask_cell(J, y)))
-                        continue;
-                    W->off[W->nbatch] = o;
-                    W->mult[W->nbatch] = mult;
-                    if (++W->nbatch == BATCH)
-                        flush(W);
+                    admit(W, J, &M, use_mask, y, ylo, yhi, ojk + off[0][i], mult);
                 }
             }
         return;
@@ -579,7 +587,6 @@ static void stamp_particle(worker *W, int64_t p, const int64_t *c0, const int64_
         for (j = c0[1]; j < c1[1]; j++)
             for (i = c0[0]; i < c1[0]; i++) {
                 real x[3], d[3], *y;
-                int32_t o;
                 vdsl_frustum_cell_to_world(J->fr, (real)i + (real)0.5, (real)j + (real)0.5,
                                            (real)k + (real)0.5, x);
                 d[0] = x[0] - P[0];
@@ -596,17 +603,8 @@ static void stamp_particle(worker *W, int64_t p, const int64_t *c0, const int64_
                     y[2] = d[2] * inv_s;
                 }
                 /* a particle's stamp region is its (padded) support box in its own frame */
-                if (!(y[0] >= ylo[0] && y[0] <= yhi[0] && y[1] >= ylo[1] && y[1] <= yhi[1] &&
-                      y[2] >= ylo[2] && y[2] <= yhi[2]))
-                    continue;
-                o = buf_offset(W, i - W->base[0], j - W->base[1], k - W->base[2]);
-                touch(W, o);
-                if (use_mask && masked_out(J, &M, mask_cell(J, y)))
-                    continue;
-                W->off[W->nbatch] = o;
-                W->mult[W->nbatch] = mult;
-                if (++W->nbatch == BATCH)
-                    flush(W);
+                admit(W, J, &M, use_mask, y, ylo, yhi,
+                      buf_offset(W, i - W->base[0], j - W->base[1], k - W->base[2]), mult);
             }
 }
 
