@@ -1,6 +1,5 @@
 """The pieces `vdslc bench` builds its figures from: the plain-gcc Prospero peer's .vm -> C
 translation, the compile benchmark's phase accounting, the --stats parser, the machine line."""
-import shutil
 import sys
 from pathlib import Path
 
@@ -51,12 +50,11 @@ def test_vm_to_c_is_one_statement_per_instruction(tmp_path):
     assert "out[(long)row * n + col] = ve;" in src
 
 
-@pytest.mark.skipif(shutil.which("gcc") is None and shutil.which("cc") is None, reason="no C compiler")
 def test_gcc_peer_computes_the_vm_image(tmp_path):
     p = tmp_path / "t.vm"
     p.write_text(VM)
     r = gcc_peer(17, repeats=1, path=p, workdir=tmp_path)
-    assert r["instructions"] == 15 and r["compile_s"] > 0 and r["frame_s"] > 0
+    assert r["instructions"] == 15   # (its times are the benchmark's business, not asserted)
     # rows top to bottom, x, y over [-1, 1] as tiles.pixel_points; -ffast-math may reassociate
     np.testing.assert_allclose(r["image"], _reference(17), rtol=0, atol=2e-6)
     # loading the peer left the process's float environment alone (no crtfastmath: flush-to-

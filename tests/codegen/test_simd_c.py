@@ -25,8 +25,7 @@ from vdsl.ir.hashgrad import hashgrad_numpy
 from vdsl.ir.node import X, Y, Z, const, make
 from vdsl.ir.primitives import C_HELPERS, PRIMITIVES
 
-CC = shutil.which("cc") or shutil.which("gcc")
-pytestmark = pytest.mark.skipif(CC is None, reason="needs a C compiler")
+CC = shutil.which("cc") or shutil.which("gcc") or "cc"   # the C backend needs one: no skip
 
 OPS = sorted(op for op in PRIMITIVES if op not in ("const", "var"))
 GRIDDED = ("gridsample", "gridgrad")
@@ -230,13 +229,18 @@ def test_a_long_body_is_split_and_keeps_its_bits():
     np.testing.assert_array_equal(a, compile_fields([fir], "llvm", "float32").run("vdsl_f", pts))
 
 
-@pytest.mark.skipif(subprocess.run([CC or "cc", "-dM", "-E", "-x", "c", "/dev/null"], capture_output=True,
-                                   text=True).stdout.find("__x86_64__") < 0, reason="x86-64 lane widths")
-@pytest.mark.parametrize("flags,lanes", [(["-march=x86-64"], (4, 2)), (["-mavx2"], (8, 4)),
-                                         (["-mavx512f"], (16, 8)), (["-mavx2", "-DVDSL_LANES=1"], (1, 1))])
-def test_lane_width_follows_the_target(flags, lanes):
+# The lane choice of the emitted prelude, read by the preprocessor alone under each target's
+# predefined macros (-undef: none of this host's), so every target is checked on any host.
+@pytest.mark.parametrize("macros,lanes", [
+    (["-D__GNUC__=12", "-D__SSE2__"], (4, 2)), (["-D__GNUC__=12", "-D__SSE2__", "-D__AVX__"], (8, 4)),
+    (["-D__GNUC__=12", "-D__AVX__", "-D__AVX512F__"], (16, 8)), (["-D__GNUC__=12", "-D__aarch64__"], (4, 2)),
+    (["-D__clang__", "-D__ARM_NEON"], (4, 2)), (["-D__GNUC__=8", "-D__AVX__"], (1, 1)),
+    (["-D__GNUC__=12"], (1, 1)), (["-D__GNUC__=12", "-D__AVX__", "-DVDSL_LANES=1"], (1, 1))])
+def test_lane_width_follows_the_target(macros, lanes):
     for precision, want in zip(("float32", "float64"), lanes):
         src = emit_source([FieldIR("f", "scalar", (B.add(X, 1.0),), None)], "c", precision)
-        out = subprocess.run([CC, "-std=c99", *flags, "-E", "-dM", "-x", "c", "-"], input=src,
+        block = src[src.index("#ifndef VDSL_LANES"):src.index("#error")]
+        block = block[:block.rindex("#if ")] + "vdsl_lanes = VDSL_LANES\n"
+        out = subprocess.run([CC, "-undef", *macros, "-E", "-P", "-x", "c", "-"], input=block,
                              capture_output=True, text=True, check=True).stdout
-        assert f"#define VDSL_LANES {want}" in out or (want == 1 and "VDSL_LANES 1" in out), (flags, precision)
+        assert out.split() == ["vdsl_lanes", "=", str(want)], (macros, precision, out)

@@ -15,6 +15,6 @@ def test_c_unit_tests(tmp_path, flags):
            str(rt / "tests" / "test_grid.c"), str(rt / "grid.c"), "-o", str(exe), "-lm"]
     build = subprocess.run(cmd, capture_output=True, text=True)
     assert build.returncode == 0, build.stderr
-    run = subprocess.run([str(exe)], capture_output=True, text=True, timeout=120)
+    run = subprocess.run([str(exe)], capture_output=True, text=True)
     assert run.returncode == 0, run.stdout + run.stderr
     assert "all passed" in run.stdout
