@@ -77,6 +77,11 @@ FIGURES = {
                            "surface_walk children on a sphere (rotated ellipsoid puffs, max) and implicit_fill children inside a torus (add)"),
     "particles_wisps_frustum": ("fig. 4.1, 4.3", "A wisp frame: fine particles in a frustum grid matching the camera.",
                                 "correlated-walk children splatted (trilinear) into frustum(res = (160, 90, 96)) (eqs. 4.3-4.6)"),
+    # meepzoids (issue 18): seed 11.4's "Noisy Meepzoids", beside figs. 11.6-11.7
+    "meepzoid_sphere": ("11.4", "Noisy meepzoids (the seed's empty subsection), beside fig. 11.6.",
+                        "sphere(X), X = meepzoid(omega = 1.2 fractal Perlin), least squares on 87^3 nodes (docs/meepzoids.md)"),
+    "meepzoid_torus": ("11.4", "Noisy meepzoids, beside fig. 11.7.",
+                       "torus sdf at X = meepzoid(omega = fractal Perlin), the seed's iteration eq. 11.20, 54x34x54 nodes, 600 sweeps (docs/meepzoids.md)"),
 }
 
 
@@ -211,7 +216,8 @@ def main(argv=None) -> int:
     IMAGES.mkdir(parents=True, exist_ok=True)
     paths = (sorted(EXAMPLES.glob("fig_*.vol"), key=_order)
              + sorted(EXAMPLES.glob("particles_*.vol"), key=lambda p: list(FIGURES).index(p.stem)
-                      if p.stem in FIGURES else len(FIGURES)))
+                      if p.stem in FIGURES else len(FIGURES))
+             + sorted(EXAMPLES.glob("meepzoid_*.vol")))
     if args.only:
         paths = [p for p in paths if p.stem in set(args.only)]
     t0 = time.perf_counter()

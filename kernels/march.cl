@@ -34,7 +34,7 @@ __kernel void vdsl_render_kernel(__global const vdsl_render_params *p, VDSL_SCEN
     vdsl_acc acc;
     vdsl_acc_init(&acc);
     float out[4];
-    vdsl_march_pixel(p, scene, use_dsm ? dsm : 0, px, py, out, &acc);
+    vdsl_march_pixel(p, scene, use_dsm ? dsm : 0, px, py, out, &acc, 0);   /* no deep output */
     __global float *o = rgba + ((size_t)py * (size_t)p->width + (size_t)px) * 4;
     o[0] = out[0]; o[1] = out[1]; o[2] = out[2]; o[3] = out[3];
     vdsl_cl_flush(&acc, stats);

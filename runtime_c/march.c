@@ -624,6 +624,8 @@ VDSL_INLINE void vdsl_sample_color(vdsl_params_ptr p, VDSL_SCENE_DATA_T scene, v
             TL = exp(-VR(p->kappa) * vdsl_shadow_integral(p, scene, x, nl, D, acc));
         }
         vdsl_real f = TL * vdsl_phase(p, cth);
+        int fo = p->light_falloff[l];    /* c^L / D^p; none (0) leaves f untouched */
+        if (fo > 0 && D > VR(0)) f /= fo == 2 ? D2 : fo == 1 ? D : D2 * D;
         for (int k = 0; k < 3; ++k) ci[k] += VR(p->light_color[l][k]) * f;
     }
     for (int k = 0; k < 3; ++k) out[k] += cs[k] * ci[k];
@@ -632,13 +634,73 @@ VDSL_INLINE void vdsl_sample_color(vdsl_params_ptr p, VDSL_SCENE_DATA_T scene, v
 #endif
 }
 
-/* One piece [tm - ds/2, tm + ds/2] of the primary march with mean density rho_mean (its
-   sample at tm: rho, per volume rv): its colour into L (3.23) and its transmittance into T
-   (3.24).  Returns 0 once T < threshold (early termination). */
+/* ---------------------------------------------------------------------------------------- */
+/* deep output (vdslc render --deep, docs/deep.md): the pieces of a pixel's march merged into */
+/* at most `cap` samples [Z, ZBack, R, G, B, A], front to back                                 */
+/* ---------------------------------------------------------------------------------------- */
+/* Merge rule: equal-opacity bins.  A piece with density whose front sees the pixel's alpha so
+   far A_front = 1 - T lies in bin floor(cap * A_front) (at most cap - 1); it opens a new sample
+   when that bin is past the open sample's, or when it does not touch the open sample's back
+   (empty space between them), as long as fewer than cap samples exist; otherwise it is merged
+   into the open sample: alpha 1 - prod(1 - a_i) (optical depths add), colour the over-composite
+   of its pieces, sum_i c_i prod_{j<i} (1 - a_j).  Flattening the samples front to back (over)
+   is the flat pixel up to rounding.  Z and ZBack are camera-space depths (OpenEXR's
+   worldToCamera z): ray distance times the cosine of the ray's angle to the view axis. */
+typedef struct vdsl_deep {
+    float *out;              /* cap x 6 floats: Z, ZBack, R, G, B, A (premultiplied) */
+    int cap, n;              /* capacity (deep_samples); samples opened */
+    int bin;                 /* the open sample's bin */
+    vdsl_real front, back;   /* its ray parameters */
+    vdsl_real tau, T, L[3];  /* its optical depth, transmittance and colour so far */
+    vdsl_preal zs, shift;    /* depth per unit ray parameter; the local frame's shift */
+} vdsl_deep;
+
+/* non-finite values read as 0, as vdsl_clean does, but not counted again: the flat pixel's
+   cleaning already counts them */
+VDSL_INLINE float vdsl_deep_f(vdsl_real x) { return isfinite(x) ? (float)x : 0.0f; }
+
+VDSL_INLINE void vdsl_deep_close(vdsl_deep *d) {
+    if (d->n == 0) return;
+    float *o = d->out + 6 * (d->n - 1);
+    o[0] = (float)(((vdsl_preal)d->front + d->shift) * d->zs);
+    o[1] = (float)(((vdsl_preal)d->back + d->shift) * d->zs);
+    for (int q = 0; q < 3; ++q) o[2 + q] = vdsl_deep_f(d->L[q]);
+    o[5] = vdsl_deep_f(-expm1(-d->tau));
+}
+
+/* the piece [a, b] with optical depth tau, colour c (3.3; NULL: none), seen through the
+   pixel's optical depth tau_front */
+VDSL_INLINE void vdsl_deep_add(vdsl_deep *d, vdsl_real a, vdsl_real b, vdsl_real tau,
+                               const vdsl_real *c, vdsl_real tau_front) {
+    int bin = (int)((vdsl_real)d->cap * -expm1(-tau_front));
+    if (bin > d->cap - 1) bin = d->cap - 1;
+    if (d->n == 0 || (d->n < d->cap && (bin > d->bin || a > d->back))) {
+        vdsl_deep_close(d);
+        d->n += 1;
+        d->bin = bin;
+        d->front = a;
+        d->tau = VR(0); d->T = VR(1);
+        d->L[0] = d->L[1] = d->L[2] = VR(0);
+    }
+    if (c) {
+        vdsl_real wgt = d->T * -expm1(-tau);
+        for (int q = 0; q < 3; ++q) d->L[q] += c[q] * wgt;
+    }
+    d->T *= exp(-tau);
+    d->tau += tau;
+    d->back = b;
+}
+
+/* One piece [a, b] (midpoint tm, length ds = b - a) of the primary march with mean density
+   rho_mean (its sample at tm: rho, per volume rv): its colour into L (3.23) and its
+   transmittance into T (3.24), and into the deep samples when deep is not NULL.  Returns 0
+   once T < threshold (early termination). */
 VDSL_INLINE int vdsl_march_absorb(vdsl_params_ptr p, VDSL_SCENE_DATA_T scene, vdsl_dsm_ptr dsm,
-                                  const vdsl_ray_iv *r, vdsl_real tm, vdsl_real ds,
+                                  const vdsl_ray_iv *r, vdsl_real a, vdsl_real b, vdsl_real tm,
+                                  vdsl_real ds,
                                   vdsl_real rho_mean, vdsl_real rho, const vdsl_real *rv,
-                                  vdsl_real *T, vdsl_real *tau_sum, vdsl_real L[3], vdsl_acc *acc) {
+                                  vdsl_real *T, vdsl_real *tau_sum, vdsl_real L[3], vdsl_acc *acc,
+                                  vdsl_deep *deep) {
     if (!(rho_mean > VR(0))) return 1;
     vdsl_real tau = VR(p->kappa) * rho_mean * ds;
 #if VDSL_HAS_EMISSION || (VDSL_HAS_SCATTER && VDSL_NUM_LIGHTS > 0)
@@ -647,8 +709,10 @@ VDSL_INLINE int vdsl_march_absorb(vdsl_params_ptr p, VDSL_SCENE_DATA_T scene, vd
     vdsl_sample_color(p, scene, dsm, r, tm, rv, rho, c, acc);
     vdsl_real wgt = *T * one_minus_dT;
     for (int q = 0; q < 3; ++q) L[q] += c[q] * wgt;                                       /* 3.23 */
+    if (deep) vdsl_deep_add(deep, a, b, tau, c, *tau_sum);
 #else
     (void)scene; (void)dsm; (void)r; (void)tm; (void)rho; (void)rv; (void)L; (void)acc;
+    if (deep) vdsl_deep_add(deep, a, b, tau, 0, *tau_sum);
 #endif
     *T *= exp(-tau);                                                                       /* 3.24 */
     *tau_sum += tau;
@@ -659,7 +723,7 @@ VDSL_INLINE int vdsl_march_absorb(vdsl_params_ptr p, VDSL_SCENE_DATA_T scene, vd
 /* the primary march (3.22-3.24) of one pixel                                                 */
 /* ---------------------------------------------------------------------------------------- */
 VDSL_INLINE void vdsl_march_pixel(vdsl_params_ptr p, VDSL_SCENE_DATA_T scene, vdsl_dsm_ptr dsm,
-                                  int px, int py, float out[4], vdsl_acc *acc) {
+                                  int px, int py, float out[4], vdsl_acc *acc, vdsl_deep *deep) {
     vdsl_real o[3], d[3];
     vdsl_preal dp[3];
     vdsl_camera_ray_p(p, (vdsl_real)px + VR(0.5), (vdsl_real)py + VR(0.5), dp);
@@ -699,6 +763,12 @@ VDSL_INLINE void vdsl_march_pixel(vdsl_params_ptr p, VDSL_SCENE_DATA_T scene, vd
     if (shift > (vdsl_preal)0)
         for (int k = 0; k < 3; ++k)
             o[k] = (vdsl_real)((vdsl_preal)p->eye[k] + shift * dp[k]);
+    if (deep) {
+        deep->n = 0;
+        deep->shift = shift;
+        deep->zs = (vdsl_preal)0;
+        for (int k = 0; k < 3; ++k) deep->zs += dp[k] * (vdsl_preal)p->cam_n[k];
+    }
     vdsl_ray_iv r;
     vdsl_ray_intervals(p, VDSL_NUM_VOLUMES, o, d, (vdsl_real)((vdsl_preal)p->t_near - shift),
                        (vdsl_real)((vdsl_preal)p->t_far - shift), &r);
@@ -804,8 +874,8 @@ VDSL_INLINE void vdsl_march_pixel(vdsl_params_ptr p, VDSL_SCENE_DATA_T scene, vd
         }
   #endif
         for (int j = 0; j < n && live; ++j)
-            live = vdsl_march_absorb(p, scene, dsm, &r, qt[j], qb[j] - qa[j], qmean[j], qrho[j],
-                                     qrv[j], &T, &tau_sum, L, acc);
+            live = vdsl_march_absorb(p, scene, dsm, &r, qa[j], qb[j], qt[j], qb[j] - qa[j],
+                                     qmean[j], qrho[j], qrv[j], &T, &tau_sum, L, acc, deep);
         if (n < VDSL_BATCH) break;
     }
     (void)rv;
@@ -838,7 +908,8 @@ VDSL_INLINE void vdsl_march_pixel(vdsl_params_ptr p, VDSL_SCENE_DATA_T scene, vd
         vdsl_real rho = VR(0);
         if (rho_mean > VR(0)) rho = vdsl_density_m(scene, &r, VDSL_NUM_VOLUMES, tm, tm, rv, acc);
 #endif
-        if (!vdsl_march_absorb(p, scene, dsm, &r, tm, ds, rho_mean, rho, rv, &T, &tau_sum, L, acc))
+        if (!vdsl_march_absorb(p, scene, dsm, &r, a, b, tm, ds, rho_mean, rho, rv, &T, &tau_sum,
+                               L, acc, deep))
             break;    /* early termination */
     }
 #endif
@@ -847,6 +918,7 @@ VDSL_INLINE void vdsl_march_pixel(vdsl_params_ptr p, VDSL_SCENE_DATA_T scene, vd
        T = exp(-tau_sum) up to rounding, so -expm1(-tau_sum) is the same alpha, exact */
     vdsl_real alpha = -expm1(-tau_sum);
     out[3] = (float)vdsl_clean(alpha, acc);
+    if (deep) vdsl_deep_close(deep);
 }
 
 /* ---------------------------------------------------------------------------------------- */
@@ -917,9 +989,11 @@ int32_t vdsl_check_params(const vdsl_render_params *p) {
     return 0;
 }
 
-void vdsl_render_rows_ex(const vdsl_render_params *p, const void *scene, const float *dsm,
-                         int32_t y0, int32_t y1, float *rgba, vdsl_render_stats *stats) {
-    if (vdsl_check_params(p) != 0) return;
+void vdsl_render_rows_deep(const vdsl_render_params *p, const void *scene, const float *dsm,
+                           int32_t y0, int32_t y1, float *rgba, float *deep, int32_t *counts,
+                           int32_t cap, vdsl_render_stats *stats) {
+    /* deep == NULL: the flat image only (vdsl_render_rows_ex) */
+    if (vdsl_check_params(p) != 0 || (deep && cap < 1)) return;
     if (y0 < 0) y0 = 0;
     if (y1 > p->height) y1 = p->height;
     VDSL_SCENE_DATA_T sc = (VDSL_SCENE_DATA_T)scene;
@@ -927,11 +1001,24 @@ void vdsl_render_rows_ex(const vdsl_render_params *p, const void *scene, const f
         vdsl_acc acc;
         vdsl_acc_init(&acc);
         for (int32_t x = 0; x < p->width; ++x) {
-            float *o = rgba + ((size_t)y * (size_t)p->width + (size_t)x) * 4;
-            vdsl_march_pixel(p, sc, dsm, x, y, o, &acc);
+            size_t i = (size_t)y * (size_t)p->width + (size_t)x;
+            if (!deep) {
+                vdsl_march_pixel(p, sc, dsm, x, y, rgba + i * 4, &acc, 0);
+                continue;
+            }
+            vdsl_deep d;
+            d.out = deep + i * (size_t)cap * 6;
+            d.cap = cap;
+            vdsl_march_pixel(p, sc, dsm, x, y, rgba + i * 4, &acc, &d);
+            counts[i] = d.n;
         }
         vdsl_flush(&acc, stats);
     }
+}
+
+void vdsl_render_rows_ex(const vdsl_render_params *p, const void *scene, const float *dsm,
+                         int32_t y0, int32_t y1, float *rgba, vdsl_render_stats *stats) {
+    vdsl_render_rows_deep(p, scene, dsm, y0, y1, rgba, NULL, NULL, 0, stats);
 }
 
 void vdsl_render_rows(const vdsl_render_params *p, int32_t y0, int32_t y1, float *rgba) {

@@ -170,10 +170,12 @@ typedef struct vdsl_render_params {
     /* per volume: AABB (lo <= hi, may be infinite) */
     float vol_lo[VDSL_MAX_VOLUMES][4];
     float vol_hi[VDSL_MAX_VOLUMES][4];
-    /* per light: point light position and colour c^L (no distance fall-off, seed 3.4) */
+    /* per light: point light position and colour c^L (seed 3.4) */
     float light_pos[VDSL_MAX_LIGHTS][4];
     float light_color[VDSL_MAX_LIGHTS][4];
     int32_t light_shadow[VDSL_MAX_LIGHTS];    /* VDSL_SHADOW_* (used if VDSL_LIGHT_SHADOW is default) */
+    int32_t light_falloff[VDSL_MAX_LIGHTS];   /* exponent p of the fall-off c^L / D^p: 0 none
+                                                 (seed 3.4), 1, 2 inverse square, 3 */
     /* per light: deep shadow map (integrated density, eq. 3.29) on the vertex grid
        x(i,j,k) = dsm_lo + dsm_voxel * (i,j,k), 0 <= i < dsm_dims[0] ..., stored block-sparse
        in one buffer of 4-byte words (the `dsm` store): 8^3-vertex blocks; the int32 block
@@ -221,6 +223,12 @@ int32_t vdsl_check_params(const vdsl_render_params *p);
 void vdsl_render_rows_ex(const vdsl_render_params *p, const void *scene, const float *dsm,
                          int32_t y0, int32_t y1, float *rgba, vdsl_render_stats *stats);
 void vdsl_render_rows(const vdsl_render_params *p, int32_t y0, int32_t y1, float *rgba);
+/* vdsl_render_rows_ex that also writes each pixel's deep samples (docs/deep.md): pixel i =
+   y*width + x gets counts[i] <= cap samples of 6 floats [Z, ZBack, R, G, B, A] (camera-space
+   depths, premultiplied colour) at deep + i*cap*6, front to back. */
+void vdsl_render_rows_deep(const vdsl_render_params *p, const void *scene, const float *dsm,
+                           int32_t y0, int32_t y1, float *rgba, float *deep, int32_t *counts,
+                           int32_t cap, vdsl_render_stats *stats);
 #endif
 
 #include "dsm.h"

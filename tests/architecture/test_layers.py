@@ -16,7 +16,7 @@ PKG = ROOT / "vdsl"
 
 # Lowest first. vdsl/__init__.py (the public API) sits above them all.
 LAYERS = ["core", "model", "formats", "toolchain", "runtime", "ir", "lang", "lowering", "codegen",
-          "backends", "scene", "particles", "api", "rendering", "cli"]
+          "backends", "scene", "particles", "api", "rendering", "testing", "cli"]
 
 
 def module_name(path: Path) -> str:

@@ -48,6 +48,19 @@ def test_tiled_frame_bit_for_bit_in_process(tmp_path, tiles):
         23, 17, *[int(v) for v in (tiles.split("x") + ["1"])[:2]]))
 
 
+def test_sequence_frames_carry_the_typed_attributes(tmp_path):
+    """A frame written whole or from tiles has the camera matrices a single render writes."""
+    import OpenEXR
+    whole = vdsl.render(vdsl.loads(SCENE, frame=2), threads=1)
+    for tiles in (None, "3x2"):
+        res = render_sequence(SCENE, [2], tmp_path / f"a{tiles}.exr", tiles=tiles, workers=1, progress=False)
+        keys = ("worldToCamera", "worldToNDC", "vdsl.camera.eye")
+        with OpenEXR.File(str(res.outputs[2])) as f:     # the header lives as long as the file
+            got = {k: np.array(f.header()[k], np.float32) for k in keys}
+        for k in keys:
+            np.testing.assert_array_equal(got[k], np.asarray(whole.attributes[k], np.float32))
+
+
 def test_tiled_frame_bit_for_bit_on_cluster(client, tmp_path):
     res = render_sequence(SCENE, "1-2", tmp_path / "t.####.exr", tiles="3x2", client=client,
                           progress=False)

@@ -16,7 +16,8 @@ rgb mat stamp""".split()
 
 TYPES = {"scalar", "sdf", "vector", "color", "matrix", "any", "number", "int", "vector3", "color3",
          "bool", "number|vector3", "grid", "aabb", "blend", "phase", "transmittance", "shadow",
-         "precision", "scalar|vector", "scalar|color", "scalar|vector|color", "particles", "attribute"}
+         "precision", "scalar|vector", "scalar|color", "scalar|vector|color", "particles", "attribute",
+         "solver", "text"}
 
 
 def test_every_contract_form_exists():
@@ -28,7 +29,7 @@ def test_form_entry_complete(name):
     f = FORMS[name]
     assert f.doc and f.seed and f.group
     assert f.result in {"scalar", "vector", "matrix", "color", "sdf", "transform", "grad",
-                        "same", "stamp"}
+                        "same", "stamp", "vdb"}
     names = [p.name for p in f.params]
     assert len(names) == len(set(names))
     for p in f.params:
@@ -41,10 +42,13 @@ def test_form_entry_complete(name):
 @pytest.mark.parametrize("name", sorted(FORMS))
 def test_every_form_checks_with_required_args(name):
     f = FORMS[name]
+    if f.result == "vdb":
+        pytest.skip("vdb() reads its file at check time: tests/formats/test_vdb_lang.py")
     samples = {"scalar": "x.x", "sdf": "sphere()", "vector": "x", "color": "rgb(1, 1, 1)",
                "matrix": "identity", "any": "x.x", "number": "2", "int": "2",
                "vector3": "(1, 1, 1)", "number|vector3": "2", "scalar|vector": "x.x",
-               "scalar|color": "x.x", "scalar|vector|color": "x.x"}
+               "scalar|color": "x.x", "scalar|vector|color": "x.x",
+               "aabb": "aabb((0, 0, 0), (1, 1, 1))"}
     args = []
     for p in f.params:
         if p.variadic:
@@ -82,6 +86,19 @@ def test_variadic_and_keyword_only():
     b = c.bound(c.decls["b"].value).args
     assert len(b["fields"]) == 2 and b["s"] == 0.5 and b["beta"] == 2.0
     assert "at least 2" in one_error("scalar u = union(x.x)").message
+
+
+@pytest.mark.parametrize("ctx, word", [(t, next(iter(forms))) for t, forms in CONTEXT.items()])
+def test_a_contextual_word_out_of_place_says_where_it_belongs(ctx, word):
+    """Every contextual type names its place (lang/infer.CONTEXT_PLACES): a word used as a
+    field is a clear error, not an internal one."""
+    from vdsl.lang.infer import CONTEXT_PLACES
+    assert ctx in CONTEXT_PLACES
+    if CONTEXT[ctx][word].params and any(p.default is REQUIRED for p in CONTEXT[ctx][word].params):
+        return
+    err = one_error(f"scalar s = {word}")     # a word of several types ('none') names one place
+    assert "valid only in" in str(err) or "not a field" in str(err), str(err)
+    assert err.span.line == 1 and err.span.column == 12
 
 
 def test_contextual_values_in_stamp():

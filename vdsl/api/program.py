@@ -45,6 +45,9 @@ class Program:
         self.source = checked.source
         self.params = dict(checked.params)
         self._lowerer = Lowerer(checked, stamper=stamper)
+        if stamper is not None:   # the grid runtime is here: meepzoid() fields use it too
+            from vdsl.scene.meepzoids import meepzoider
+            self._lowerer.meepzoider = meepzoider
         self._ir: dict[str, FieldIR] = {}
         self._values: dict[str, tuple] = {}
         self._stats: dict[str, FieldStats] = {}
@@ -114,6 +117,12 @@ class Program:
     @property
     def kinds(self) -> dict[str, str]:
         return dict(self.checked.kinds)
+
+    def export_vdb(self, path, fields=None, **options) -> list[str]:
+        """Write fields as OpenVDB grids (vdsl/api/export.py: voxel, bounds, compression,
+        half_width); returns the names written."""
+        from vdsl.api.export import export_vdb
+        return export_vdb(self, path, fields, **options)
 
     def _require(self, name: str):
         if name not in self.checked.decls:

@@ -161,6 +161,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--width", type=int)
     r.add_argument("--height", type=int)
     r.add_argument("--preview", help="also write a tone-mapped PNG here")
+    r.add_argument("--deep", metavar="DEEP.exr",
+                   help="also write a deep EXR here: at most deep_samples volume samples per "
+                        "pixel (docs/deep.md; backends c and llvm)")
     r.add_argument("--stats", action="store_true", help="print the time of each phase")
     r.add_argument("--quality", choices=["draft", "preview", "final"], default=None,
                    help="preset (docs/accuracy.md): scales the script's step and DSM voxel, "
@@ -188,6 +191,11 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--quick", action="store_true")
     b.add_argument("-o", "--output", default="out/bench")
     b.set_defaults(fn=cmd_bench)
+
+    from vdsl.cli.test_cmd import add_parser as add_test   # vdslc test (docs/testing.md)
+    add_test(sub, common)
+    from vdsl.cli.export import add_parser as add_export   # vdslc export (docs/interop.md)
+    add_export(sub, common)
     return p
 
 

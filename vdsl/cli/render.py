@@ -14,16 +14,29 @@ from vdsl.rendering.sequence import (FrameSpecError, SchedulerUnreachable, Seque
                                      output_paths, parse_frames, parse_tiles, render_sequence)
 
 
+# the backends whose marcher writes deep samples (the C marcher: runtime_c/march.c)
+DEEP_BACKENDS = ("c", "llvm")
+
+
 def resolve_backend(args) -> bool:
     """Fill args.backend (the fastest available when --backend is absent) and args.backend_why
     (what --stats prints); False, after saying why on stderr, when no backend can run here.
     Resolved once here, so that every tile and frame of a sequence renders with the same one."""
+    deep = getattr(args, "deep", None)
     if args.backend is not None:
+        if deep and args.backend not in DEEP_BACKENDS:
+            print(f"vdslc: usage error: --deep needs the {' or '.join(DEEP_BACKENDS)} backend: "
+                  f"the {args.backend} marcher writes flat images only", file=sys.stderr)
+            return False
         args.backend_why = "given with --backend"
         return True
-    from vdsl.rendering.backend_choice import default_backend
+    from vdsl.rendering.backend_choice import RENDER_ORDER, default_backend
     try:
-        args.backend, args.backend_why = default_backend()
+        if deep:       # the fastest of the backends that march deep samples
+            args.backend, why = default_backend(tuple(b for b in RENDER_ORDER if b in DEEP_BACKENDS))
+            args.backend_why = why + "; --deep: c and llvm only"
+        else:
+            args.backend, args.backend_why = default_backend()
     except RuntimeError as exc:
         print(f"vdslc: error: {exc}", file=sys.stderr)
         return False
@@ -43,12 +56,16 @@ def defines(items) -> dict[str, float]:
 def render_frame(args) -> int:
     prog = load(args.file, **defines(args.define))
     timings = Timings()
+    deep = getattr(args, "deep", None)
     img = render(prog, backend=args.backend, width=args.width, height=args.height,
-                 threads=args.threads or None, timings=timings, quality=getattr(args, "quality", None))
+                 threads=args.threads or None, timings=timings, quality=getattr(args, "quality", None),
+                 **({"deep": True} if deep else {}))
     t = time.perf_counter()
     img.write(args.output)
     if args.preview:
         img.write_png(args.preview)
+    if deep:
+        img.deep.write(deep)
     timings.add("write", time.perf_counter() - t)
     if img.nan_report:
         print(f"vdslc: warning: {img.nan_report}", file=sys.stderr)
@@ -60,6 +77,10 @@ def render_frame(args) -> int:
 
 def render_frames(args) -> int:
     params = defines(args.define)
+    if getattr(args, "deep", None):
+        print("vdslc: usage error: --deep renders one frame in this process: give it without "
+              "--frames, --tiles, --scheduler and --workers", file=sys.stderr)
+        return 2
     if args.frames is not None and "frame" in params:
         print("vdslc: usage error: give the frame with --frames or with -D frame=N, not both",
               file=sys.stderr)

@@ -51,6 +51,7 @@ import math
 import re
 import sys
 from contextlib import contextmanager
+from pathlib import Path
 
 from vdsl.core.errors import Span, VolError, VolKindError, VolNameError, VolValueError, combine
 from vdsl.lang import ast
@@ -59,7 +60,7 @@ from vdsl.lang.fold import BadConstant, NotConstant
 from vdsl.lang.infer import RESERVED, Bound, ExprChecker, suggest
 from vdsl.lang.particles import structure as particle_structure
 from vdsl.lang.scene import SETTINGS, Volume
-from vdsl.model.scene import Camera, Light, RenderSettings
+from vdsl.model.scene import FALLOFF_POWER, Camera, Light, RenderSettings
 from vdsl.lang.signatures import OPTIONAL, REQUIRED
 
 __all__ = ["check", "Checked", "Bound", "describe", "parse_define"]
@@ -182,6 +183,8 @@ class _Check:
         self._collect_names()
         ex = self.ex = ExprChecker({n: d.kind for n, d in self.decls.items()}, self.params)
         ex.particle_names = set(self.pdecls)
+        # vdb("file.vdb") paths: relative to the script's folder (or the current one)
+        ex.base_dir = Path(self.p.filename).parent if Path(self.p.filename).is_file() else None
         self._fold_params()
         self._check_decls()
         particles = self._check_particles()
@@ -406,7 +409,8 @@ class _Check:
         if any(c < 0 for c in v["color"]):
             self.err(VolValueError("light setting 'color' must have components >= 0",
                                    spans.get("color", b.span)))
-        return Light(v["position"], v["color"], v["shadow"], name=b.name, span=b.span, spans=spans)
+        return Light(v["position"], v["color"], v["shadow"], falloff=FALLOFF_POWER[v["falloff"]], name=b.name,
+                     span=b.span, spans=spans)
 
     def _camera(self, b, render: RenderSettings):
         v, spans, ok = self._settings(b)

@@ -26,7 +26,7 @@ RESERVED = set(FORMS) | set(PREDECLARED) | {"true", "false"}
 CONTEXT_PLACES = {
     "grid": "stamp(grid = ...)", "aabb": "stamp(bounds = ...) or volume { bounds = ... }",
     "blend": "stamp(blend = ...)", "phase": "render { phase = ... }",
-    "transmittance": "render { transmittance = ... }", "shadow": "light { shadow = ... }",
+    "transmittance": "render { transmittance = ... }", "shadow": "light { shadow = ... }", "falloff": "light { falloff = ... }", "solver": "meepzoid(solver = ...)",
     "precision": "render { precision = ... }", "bool": "a true/false setting such as jitter",
 }
 _CONST_WORDS = {"number": "number", "int": "integer", "vector3": "vector (a, b, c)",
@@ -353,6 +353,12 @@ class ExprChecker:
                        if form.group == "CSG" else f"{form.name}() of an sdf is not a distance")
                 self._demote(call, why)
             return r
+        if r == "vdb":    # the kind is the file's: its header is read now
+            from vdsl.formats.vdb import VdbFileError, form_kind
+            try:
+                return form_kind(args, getattr(self, "base_dir", None))
+            except VdbFileError as e:
+                raise VolValueError(f"vdb(): {e.message}", call.span) from None
         f = args.get("f", args.get("noise"))
         fk = self.kinds[id(f)]
         if r == "grad":
@@ -392,6 +398,10 @@ class ExprChecker:
             if isinstance(e, ast.Name) and e.id not in self.params and e.id not in self.decl_kinds:
                 return e
             return float(self._const_value(P(p.name, "number"), e, where, self.infer(e)))
+        if t == "text":   # a quoted string (vdb("smoke.vdb", grid = "density"))
+            if not isinstance(e, ast.String):
+                raise VolKindError(f'{where} must be text in quotes, e.g. "smoke.vdb"', e.span)
+            return e.value
         k = self.infer(e)
         if is_field_type(t):
             if not K.accepts(t, k):

@@ -34,6 +34,8 @@ SETTINGS: dict[str, tuple[P, ...]] = {
         P("position", "vector3", REQUIRED, doc="point light position x^L (eq. 3.4)"),
         P("color", "color3", _d(Light, "color"), doc="light color c^L, components >= 0"),
         P("shadow", "shadow", _d(Light, "shadow"), doc="how T^L (eq. 3.5) is found"),
+        P("falloff", "falloff", "none",
+          doc="distance fall-off c^L / D^p: none (p = 0, eq. 3.4), linear, inverse_square, cubic"),
     ),
     "camera": (
         P("eye", "vector3", REQUIRED, doc="camera position x_C (3.4)"),
@@ -59,6 +61,9 @@ SETTINGS: dict[str, tuple[P, ...]] = {
         P("shadow_step", "number", OPTIONAL, gt(0),
           doc="step of shadow marches and DSM builds (eq. 3.5); default: step"),
         P("precision", "precision", OPTIONAL, doc="float32 | float64; the backend's default if absent"),
+        P("deep_samples", "int", _d(RenderSettings, "deep_samples"), ge(1, 1024),
+          doc="deep output (--deep, docs/deep.md): samples per pixel at most, merged in "
+              "equal-opacity bins"),
     ),
 }
 

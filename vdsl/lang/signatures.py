@@ -258,6 +258,30 @@ _LIST = [
        "samples f onto a grid and interpolates it back (a gridded field); with particles, one "
        "instance of f per particle, moved, scaled, rotated and weighted by its attributes",
        "4.6, algorithms 3-4; eqs. 4.18, 4.28"),
+    # OpenVDB files (docs/interop.md): lowered by vdsl/lowering/lower.py from vdsl/runtime/vdbgrid.py
+    _f("grids", "vdb", [P("file", "text", doc="a .vdb file, relative to the script's folder"),
+                        P("grid", "text", OPTIONAL, doc="the grid's name (default: the file's only or first grid)"),
+                        P("interp", "int", 1, ge(1, 4), doc="interpolation order N, as stamp()'s"),
+                        P("fd_order", "int", 1, ge(1, 8), doc="finite-difference order N, as stamp()'s")],
+       "vdb",
+       "a grid read from an OpenVDB file, sampled as a gridded field: float grids scalar, level "
+       "sets sdf (sign flipped: positive inside), vec3 grids vector; the file's transform and "
+       "background; its active voxels' box as bounds",
+       "4.6; eqs. 4.18, 4.28"),
+    # meepzoids (11.4, docs/meepzoids.md): lowered by vdsl/scene/meepzoids.py
+    _f("grids", "meepzoid", [P("omega", "vector", doc="the seed's omega_1..3: grad X = exp(sum tau_k omega_k)"),
+                             P("grid", "grid", V.GridSpec("dense", 0.05)), P("bounds", "aabb"),
+                             P("translate", "vector3", _ORIGIN, doc="X_t: mean of X(x) - x over the grid"),
+                             P("solver", "solver", "least_squares"),
+                             P("fd_order", "int", 1, ge(1, 4), doc="iterate's difference order N; gradient order"),
+                             P("J", "int", 1, ge(1, 4), doc="iterate: equations j = -J..J per axis (eq. 11.19)"),
+                             P("iterations", "int", 5000, ge(1, 1000000)),
+                             P("tolerance", "number", 1e-6, gt(0), doc="iterate: relative residual"),
+                             P("interp", "int", 1, ge(1, 4))],
+       "vector", "a gridded point transform X whose Jacobian approximates the rotation field "
+       "exp(sum tau_k omega_k): f(X) stays near an sdf", "11.4, eqs. 11.12-11.20",
+       [(lambda a: a["J"] <= a["fd_order"], "J must not exceed fd_order"),
+        (lambda a: a["grid"].kind == "dense", "meepzoid() needs grid = dense(voxel = ...)")]),
 ]
 
 FORMS: dict[str, Form] = {f.name: f for f in _LIST}
@@ -300,16 +324,22 @@ for _form in [
     _c("shadow", "march", [], "secondary ray march to the light", "eq. 3.5"),
     _c("shadow", "dsm", [P("voxel", "number", 0.05, gt(0))], "deep shadow map", "3.3, eq. 3.29"),
     _c("shadow", "none", [], "no attenuation toward the light", "3.1"),
+    _c("falloff", "none", [], "no distance fall-off: c^L (the seed's eq. 3.4)", "eq. 3.4"),
+    _c("falloff", "linear", [], "c^L / D (Maya's linear decay)", ""),
+    _c("falloff", "inverse_square", [], "c^L / D^2 (Blender, Mitsuba, pbrt, Arnold)", ""),
+    _c("falloff", "cubic", [], "c^L / D^3 (Maya's cubic decay)", ""),
     _c("precision", "float32", [], "single precision", ""),
     _c("precision", "float64", [], "double precision", ""),
     _c("bool", "true", [], "true", ""),
     _c("bool", "false", [], "false", ""),
+    _c("solver", "least_squares", [], "Poisson solve of min |grad X - M|^2 (DCT)", "11.4"),
+    _c("solver", "iterate", [], "the seed's iteration, multicolour Gauss-Seidel", "11.4, eq. 11.20"),
 ]:
     CONTEXT.setdefault(_form.result, {})[_form.name] = _form
 
 CONTEXT_TYPES = frozenset(CONTEXT)
 CONSTANT_TYPES = frozenset({"number", "int", "vector3", "color3", "bool", "number|vector3"})
-NAME_TYPES = frozenset({"particles", "attribute"})
+NAME_TYPES = frozenset({"particles", "attribute", "text"})   # text: a quoted string
 
 
 def is_field_type(t: str) -> bool:
@@ -374,6 +404,8 @@ def _show_default(p: P) -> str:
         return "(" + ", ".join(f"{c:g}" for c in d) + ")"
     if isinstance(d, float):
         return f"{d:g}"
+    if isinstance(d, V.GridSpec) and d.kind == "dense":
+        return f"dense(voxel={d.voxel:g})"
     if isinstance(d, V.GridSpec):
         return f"sparse(voxel={d.voxel:g}, block={d.block}, levels={d.levels})"
     if isinstance(d, V.Blend):
@@ -382,7 +414,8 @@ def _show_default(p: P) -> str:
 
 
 _RESULTS = {"transform": "f's kind (table 1.1; see sdf rules)", "grad": "vector or matrix",
-            "same": "noise's kind (sdf -> scalar)", "stamp": "f's kind (sdf -> scalar)"}
+            "same": "noise's kind (sdf -> scalar)", "stamp": "f's kind (sdf -> scalar)",
+            "vdb": "scalar, sdf (level set) or vector, from the file"}
 
 
 def _result_md(f: Form) -> str:

@@ -327,6 +327,44 @@ def _redistance(L, a):
     return scalar(B.mul(B.sign(f.s), vlen(vsub(p, VARS))), "sdf")
 
 
+
+def _vdb(L, a) -> FieldValue:
+    """vdb(file, grid = ...): the file's grid as gridded fields (one gridsample per component),
+    read by vdsl/runtime/vdbgrid.py; the checker resolved the path and the grid's name."""
+    from vdsl.core.errors import NOWHERE, VolValueError
+    from vdsl.formats.vdb import VdbFileError
+    from vdsl.ir import gridref
+    from vdsl.runtime.vdbgrid import load_field_grids
+    try:
+        gclass, comps, box = load_field_grids(a["file"], a["grid"])
+    except (VdbFileError, OSError) as e:
+        raise VolValueError(f"vdb(): {getattr(e, 'message', e)}", NOWHERE, L.c.filename,
+                            L.c.source) from None
+    nodes = []
+    for g, lo, hi, voxel in comps:
+        gid = _VDB_GIDS.get(id(g))
+        if gid is None:
+            gid = _VDB_GIDS[id(g)] = gridref.register(g)
+        attr = (gid, int(a["interp"]), gridref.BOUNDARY["background"], int(a["fd_order"]), lo, hi, voxel)
+        node = B.gridsample(*VARS, attr)
+        if box is not None and len(comps) == 1 and gclass != "level set":
+            # the background beyond the active voxels' box, padded by the interpolation and
+            # difference stencils: the same values, and a box interval analysis can prove
+            # (a volume's bounds come from the file)
+            pad = (int(a["interp"]) + int(a["fd_order"]) + 1) * box[2]
+            bg = float(g.header.background[0])
+            inside = B.mul(B.mul(B.ge(VARS[0], box[0][0] - pad[0]), B.ge(box[1][0] + pad[0], VARS[0])),
+                           B.mul(B.mul(B.ge(VARS[1], box[0][1] - pad[1]), B.ge(box[1][1] + pad[1], VARS[1])),
+                                 B.mul(B.ge(VARS[2], box[0][2] - pad[2]), B.ge(box[1][2] + pad[2], VARS[2]))))
+            node = B.select(inside, node, bg)
+        nodes.append(node)
+    if len(nodes) == 3:
+        return FieldValue("vector", tuple(nodes))
+    return FieldValue("sdf" if gclass == "level set" else "scalar", tuple(nodes))
+
+
+_VDB_GIDS: dict[int, int] = {}   # id(Grid) -> gridref id (the loader keeps the Grids alive)
+
 BUILDERS = {
     **{op: _primitive(op, p.form.params) for op, p in PRIMITIVES.items() if p.form is not None},
     "min": _variadic(B.min_), "max": _variadic(B.max_),
@@ -360,4 +398,6 @@ BUILDERS = {
     "rgb": lambda L, a: FieldValue("color", (L.scalar(a["r"]), L.scalar(a["g"]), L.scalar(a["b"]))),
     "mat": lambda L, a: FieldValue("matrix", L.comps(a["r0"]) + L.comps(a["r1"]) + L.comps(a["r2"])),
     "stamp": lambda L, a: L.stamp(a),
+    "meepzoid": lambda L, a: L.meepzoid(a),
+    "vdb": lambda L, a: _vdb(L, a),
 }

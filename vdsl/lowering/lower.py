@@ -21,6 +21,7 @@ class Lowerer:
         self.decls: dict[str, FieldValue] = {}
         self.stamper = stamper  # builds gridded fields (vdsl/scene/stamping.py); None: stamp is an error
         self.particle_table = None  # name -> attribute table, set by the program (stamp(particles=))
+        self.meepzoider = None  # solves meepzoid() (vdsl/scene/meepzoids.py), set by the program
 
     # -- entry points ---------------------------------------------------------------------
     def field(self, name: str) -> FieldValue:
@@ -61,6 +62,11 @@ class Lowerer:
         if self.stamper is None:
             raise RuntimeError("stamp() needs the grid runtime")
         return self.stamper(self, args)
+
+    def meepzoid(self, args) -> FieldValue:
+        if self.meepzoider is None:
+            raise RuntimeError("meepzoid() needs the grid runtime")
+        return self.meepzoider(self, args)
 
     # -- the cases ---------------------------------------------------------------------
     def _lower(self, e) -> FieldValue:

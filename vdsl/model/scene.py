@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from vdsl.core.errors import NOWHERE, Span
 from vdsl.model.values import AABB, Phase, Shadow, Transmittance, Vec3
 
-__all__ = ["AABB", "Camera", "Light", "RenderSettings", "shift_objects"]
+__all__ = ["AABB", "Camera", "Light", "RenderSettings", "shift_objects", "camera_frame"]
 
 
 @dataclass(frozen=True)
@@ -35,14 +35,21 @@ class Camera:
     spans: dict[str, Span] = field(default_factory=dict, repr=False, compare=False)
 
 
+# the words of `light { falloff = ... }` and the exponent p of c^L / D^p each stands for
+FALLOFF_POWER = {"none": 0, "linear": 1, "inverse_square": 2, "cubic": 3}
+
+
 @dataclass(frozen=True)
 class Light:
-    """Point light x^L with colour c^L, no distance fall-off (seed eq. 3.4). shadow: march
-    (secondary march, eq. 3.5), dsm (deep shadow map of voxel shadow.voxel, eqs. 3.29-3.30) or
-    none."""
+    """Point light x^L with colour c^L (seed eq. 3.4). shadow: march (secondary march, eq. 3.5),
+    dsm (deep shadow map of voxel shadow.voxel, eqs. 3.29-3.30) or none. falloff: the exponent
+    p of the distance fall-off, radiance c^L / D^p at distance D from the light: 0 the seed's
+    eq. 3.4 (none), 2 inverse square (Blender, Mitsuba, pbrt, Arnold; c^L at D = 1), 1 and 3
+    Maya's linear and cubic decay."""
     position: Vec3
     color: Vec3 = (1.0, 1.0, 1.0)
     shadow: Shadow = Shadow("march")
+    falloff: int = 0
     name: str = field(default="", repr=False)
     span: Span = field(default=NOWHERE, repr=False, compare=False)
     spans: dict[str, Span] = field(default_factory=dict, repr=False, compare=False)
@@ -66,8 +73,40 @@ class RenderSettings:
     # this world point and the scene functions take frame coordinates; what a render reports
     # (first NaN location, image metadata) is made world again
     origin: Vec3 = (0.0, 0.0, 0.0)
+    # deep output (`vdslc render --deep`, docs/deep.md): at most this many samples per pixel
+    deep_samples: int = 16
     span: Span = field(default=NOWHERE, repr=False, compare=False)
     spans: dict[str, Span] = field(default_factory=dict, repr=False, compare=False)
+
+
+def camera_frame(camera: Camera, width: int, height: int):
+    """The marcher's camera frame in float64, as vdsl_prepare_params (runtime_c/march.c) builds
+    it: (eye, n, u, v, tan_u, tan_v) with n the unit view direction, v the up direction
+    orthogonalised against n, u = n x v (right), tan_u = tan(fov/2), tan_v = tan_u / aspect.
+    Pixel centre (px + 1/2, py + 1/2), row 0 at the top, looks along
+    normalise(n + (2 xn - 1) tan_u u + (2 yn - 1) tan_v v), xn = (px + 1/2)/W, yn = 1 - (py + 1/2)/H."""
+    eye = [float(c) for c in camera.eye]
+    if camera.direction is not None:
+        n = [float(c) for c in camera.direction]
+    elif camera.look_at is not None:
+        n = [float(a) - e for a, e in zip(camera.look_at, eye)]
+    else:
+        n = [0.0, 0.0, -1.0]
+    ln = math.sqrt(sum(c * c for c in n))
+    n = [c / ln for c in n] if ln > 0 else [0.0, 0.0, -1.0]
+
+    def ortho(a):
+        d = sum(x * y for x, y in zip(a, n))
+        w = [x - d * y for x, y in zip(a, n)]
+        return w, math.sqrt(sum(c * c for c in w))
+    v, lv = ortho([float(c) for c in camera.up])
+    if not lv > 1e-12:      # up parallel to the view: the marcher's fallback
+        v, lv = ortho([0.0, 0.0, 1.0] if abs(n[1]) > 0.9 else [0.0, 1.0, 0.0])
+    v = [c / lv for c in v]
+    u = [n[1] * v[2] - n[2] * v[1], n[2] * v[0] - n[0] * v[2], n[0] * v[1] - n[1] * v[0]]
+    aspect = camera.aspect if camera.aspect else width / height
+    tu = math.tan(0.5 * camera.fov)
+    return eye, n, u, v, tu, tu / aspect
 
 
 def _plus(p, c, sign):

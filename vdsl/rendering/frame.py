@@ -12,6 +12,7 @@ import sys
 import time
 from collections import OrderedDict
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 
 import numpy as np
 
@@ -72,6 +73,18 @@ def scene_objects(prog, width=None, height=None):
     # the marcher works in the scene frame, like the prelude's fields (vdsl/scene/frame.py)
     camera, vols, lights, settings = objects_to_frame(camera, vols, lights, settings, scene_origin(prog))
     return camera, vols, lights, settings
+
+
+def frame_attributes(prog, width=None, height=None) -> dict:
+    """The typed EXR attributes of the program's frame (formats.image.render_attributes: the
+    camera and lights in world space, as a whole render writes them), for an image that is put
+    together from parts (tiles: vdsl/rendering/sequence.py)."""
+    from vdsl.formats.image import render_attributes
+    from vdsl.model.scene import shift_objects
+    camera, vols, lights, settings = scene_objects(prog, width, height)
+    if any(settings.origin):
+        camera, vols, lights = shift_objects(camera, vols, lights, settings.origin)
+    return render_attributes(camera, vols, lights, settings)
 
 
 def compile_scene(prog, backend: str = "c", precision: str = "float32", threads: int | None = None):
@@ -190,7 +203,13 @@ class _progress_bar:
 
 def render(prog, backend: str = "c", width: int | None = None, height: int | None = None,
            precision: str | None = None, threads: int | None = None, timings: Timings | None = None,
-           progress: bool | None = None, quality: str | None = None):
+           progress: bool | None = None, quality: str | None = None, deep: bool = False):
+    """The program's scene rendered: an Image. deep: also img.deep, the deep samples
+    (formats.deep.DeepImage, at most the script's deep_samples per pixel; backends c and
+    llvm, whose marcher is runtime_c/march.c)."""
+    if deep and backend == "opencl":
+        raise ValueError("deep output needs the c or llvm backend: the OpenCL marcher writes "
+                         "flat images only")
     if quality is not None:
         from vdsl.scene.quality import apply_quality
         prog = apply_quality(prog, quality)   # a new Program (and cache key) with the preset's settings
@@ -206,13 +225,20 @@ def render(prog, backend: str = "c", width: int | None = None, height: int | Non
     data = getattr(scene, "scene_data", None)
     with _progress_bar(settings.height, progress) as bar:
         img = scene.render(camera, vols, lights, settings, scene_data=data, report=False,
-                           progress=bar, dsm_needed=lambda p: dsm_blocks_needed(prog, vols, p))
+                           progress=bar, dsm_needed=lambda p: dsm_blocks_needed(prog, vols, p),
+                           deep=deep)
     st = img.stats
     timings.add("dsm", st.dsm_seconds)
     timings.add("march", st.render_seconds)
     img.metadata.update({"vdsl.source": prog.filename, "vdsl.backend": backend,
                          "vdsl.precision": precision, "vdsl.kappa": str(settings.kappa),
                          "vdsl.step": str(settings.step), "vdsl.quality": quality or "script"})
+    if os.path.isfile(prog.filename):
+        # a typed path: written relative to the EXR's folder (formats/image.py)
+        img.attributes["vdsl.source"] = Path(prog.filename)
+    if deep:
+        img.deep.metadata.update(img.metadata)
+        img.deep.attributes.update(img.attributes)
     img.nan_report = None
     if st.nan_count:
         img.nan_report = (f"{st.nan_count} density evaluations gave NaN and were read as 0; "

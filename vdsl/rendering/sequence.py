@@ -328,7 +328,7 @@ def render_frame_task(job: Job, params: dict, frame: int, path: str,
     prog = cached_program(job, _frame_params(params, frame))
     img = render(prog, backend=job.backend, width=job.width, height=job.height,
                  precision=job.precision, threads=job.threads)
-    out = Image(img.rgba, {**img.metadata, **_metadata(job, prog, frame)})
+    out = Image(img.rgba, {**img.metadata, **_metadata(job, prog, frame)}, img.attributes)
     return _record(frame, path, t0, write_frame(out, p, job.run_id, frame, hook))
 
 
@@ -348,7 +348,9 @@ def assemble_frame_task(job: Job, params: dict, frame: int, path: str, rects, ho
         rgba[y0:y1, x0:x1] = t
     prog = cached_program(job, _frame_params(params, frame))
     md = _metadata(job, prog, frame, {"vdsl.tiles": str(len(rects))})
-    return _record(frame, path, t0, write_frame(Image(rgba, md), p, job.run_id, frame, hook),
+    from vdsl.rendering.frame import frame_attributes
+    attrs = frame_attributes(prog, job.width, job.height)
+    return _record(frame, path, t0, write_frame(Image(rgba, md, attrs), p, job.run_id, frame, hook),
                    len(rects))
 
 

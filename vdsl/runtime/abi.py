@@ -84,6 +84,7 @@ class RenderParams(ctypes.Structure):
         ("vol_lo", _f4 * MAX_VOLUMES), ("vol_hi", _f4 * MAX_VOLUMES),
         ("light_pos", _f4 * MAX_LIGHTS), ("light_color", _f4 * MAX_LIGHTS),
         ("light_shadow", ctypes.c_int32 * MAX_LIGHTS),
+        ("light_falloff", ctypes.c_int32 * MAX_LIGHTS),
         ("dsm_lo", _f4 * MAX_LIGHTS), ("dsm_voxel", ctypes.c_float * MAX_LIGHTS),
         ("dsm_dims", (ctypes.c_int32 * 4) * MAX_LIGHTS),
         ("dsm_offset", ctypes.c_uint32 * MAX_LIGHTS), ("dsm_data", ctypes.c_uint32 * MAX_LIGHTS),
@@ -181,6 +182,10 @@ def _setup_c(lib):
     lib.vdsl_render_rows_ex.argtypes = [P, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int32,
                                         ctypes.c_int32, ctypes.c_void_p, S]
     lib.vdsl_render_rows_ex.restype = None
+    lib.vdsl_render_rows_deep.argtypes = [P, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int32,
+                                          ctypes.c_int32, ctypes.c_void_p, ctypes.c_void_p,
+                                          ctypes.c_void_p, ctypes.c_int32, S]
+    lib.vdsl_render_rows_deep.restype = None
     F = ctypes.POINTER(DSMFace)
     lib.vdsl_dsm_faces.argtypes = [P, ctypes.c_int32, F]
     lib.vdsl_dsm_faces.restype = ctypes.c_int32
@@ -298,6 +303,11 @@ def make_params(camera: Camera, volumes: Sequence[AABB], lights: Sequence[Light]
         p.light_pos[i][:3] = _vec(l.position)
         p.light_color[i][:3] = _vec(l.color)
         p.light_shadow[i] = SHADOW[l.shadow.kind]
+        fo = int(getattr(l, "falloff", 0))
+        if fo not in (0, 1, 2, 3):
+            raise ValueError(f"light falloff must be 0, 1, 2 or 3 (the exponent p of c^L / D^p), "
+                             f"got {fo}")
+        p.light_falloff[i] = fo
         if l.shadow.kind == "dsm":
             lo, dims = dsm_layout(volumes, l.shadow.voxel)
             p.dsm_lo[i][:3] = lo.tolist()

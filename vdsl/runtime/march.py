@@ -36,13 +36,17 @@ import numpy as np
 
 from vdsl.core.errors import InternalError
 from vdsl.core.resources import kernels_dir, runtime_dir
-from vdsl.formats.image import Image
+from vdsl.formats.image import Image, render_attributes
 from vdsl.model.scene import Camera, Light, RenderSettings, shift_objects
 from vdsl.model.values import AABB
 from vdsl.runtime.abi import (CL_STATS, CL_STATS_WORDS, CONFIG_KERNEL, CONFIG_KEYS, CStats,
                               DSMFace, MarchWarning, RenderParams, RenderStats, c_library, make_params)
 from vdsl.runtime.dsm import dsm_stats, dsm_faces, dsm_lights, dsm_store
 from vdsl.toolchain.includes import inline_includes
+
+
+# deep samples per pixel at most: the marcher's buffer holds W x H x deep_samples x 6 floats
+MAX_DEEP_SAMPLES = 1024
 
 
 def opencl_source(prelude: str) -> str:
@@ -81,16 +85,11 @@ def _report(stats: RenderStats):
                       MarchWarning, stacklevel=3)
 
 
-def _metadata(camera, volumes, lights, settings, backend, stats) -> dict:
-    return {
-        "vdsl.backend": backend,
-        "vdsl.camera": repr(camera),
-        "vdsl.settings": repr(settings),
-        "vdsl.volumes": repr(list(volumes)),
-        "vdsl.lights": repr(list(lights)),
-        "vdsl.render_seconds": f"{stats.render_seconds:.6f}",
-        "vdsl.dsm_seconds": f"{stats.dsm_seconds:.6f}",
-    }
+def _metadata(camera, volumes, lights, settings, backend, stats) -> tuple[dict, dict]:
+    """The image's string metadata and typed attributes (formats.image.render_attributes:
+    OpenEXR's worldToCamera, worldToNDC, ... and vdsl's camera, settings and lights)."""
+    return ({"vdsl.backend": backend},
+            render_attributes(camera, volumes, lights, settings, stats))
 
 
 # ------------------------------------------------------------------------------------------
@@ -122,23 +121,39 @@ class _Scene:
 
     def render(self, camera: Camera, volumes: Sequence[AABB], lights: Sequence[Light] = (),
                settings: RenderSettings | None = None, scene_data: np.ndarray | None = None,
-               report: bool = True, progress=None, dsm_needed=None):
+               report: bool = True, progress=None, dsm_needed=None, deep: bool = False):
         """progress: None, or a callable(rows_done) called as bands of rows finish (C only).
         dsm_needed: None, or a callable(params) -> {light: bool block mask} of the DSM blocks
-        a lookup can reach (see dsm_store; default: all blocks)."""
+        a lookup can reach (see dsm_store; default: all blocks). deep: also return the deep
+        samples (at most settings.deep_samples per pixel, docs/deep.md) as img.deep, a
+        formats.deep.DeepImage (C marcher only: C and LLVM scenes)."""
         settings = settings or RenderSettings()
         self._check(volumes, lights)
         self.check_frame(settings)
+        if deep and not isinstance(self, CScene):
+            raise ValueError(f"deep output needs the C marcher (backends c and llvm); the "
+                             f"{self.backend} backend writes flat images only")
+        if deep and not (1 <= int(settings.deep_samples) <= MAX_DEEP_SAMPLES):
+            raise ValueError(f"deep_samples must be in 1..{MAX_DEEP_SAMPLES}, got "
+                             f"{settings.deep_samples}")
         params, ndsm = make_params(camera, volumes, lights, settings)
         needed = dsm_needed(params) if (dsm_needed and ndsm) else None
-        rgba, stats = self._render(params, ndsm, scene_data, progress, needed)
+        if deep:
+            rgba, stats, samples = self._render(params, ndsm, scene_data, progress, needed,
+                                                deep_cap=int(settings.deep_samples))
+        else:
+            rgba, stats = self._render(params, ndsm, scene_data, progress, needed)
         stats.to_world(settings.origin)
         if report:
             _report(stats)
         if any(settings.origin):
             camera, volumes, lights = shift_objects(camera, volumes, lights, settings.origin)
-        img = Image(rgba, _metadata(camera, volumes, lights, settings, self.backend, stats))
+        img = Image(rgba, *_metadata(camera, volumes, lights, settings, self.backend, stats))
         img.stats = stats
+        if deep:
+            from vdsl.formats.deep import DeepImage
+            counts, data = samples
+            img.deep = DeepImage.from_padded(counts, data, img.metadata, img.attributes)
         return img
 
 
@@ -193,14 +208,21 @@ class CScene(_Scene):
         return store, nblocks, out
 
     def march_rows(self, params, scene_data, dsm_ptr, y0: int, y1: int, out: np.ndarray,
-                   progress=None) -> list:
+                   progress=None, deep=None) -> list:
         """March rows [y0, y1) of the frame into `out` ((y1 - y0, W, 4) float32), on the
-        scene's threads, in bands; progress(rows) after each band. Returns the bands' stats."""
+        scene's threads, in bands; progress(rows) after each band. Returns the bands' stats.
+        deep: None, or (counts (y1 - y0, W) int32, samples (y1 - y0, W, cap, 6) float32) to
+        fill with the deep samples (vdsl_render_rows_deep)."""
         keep, ptr = self._data_ptr(scene_data)
         W = params.width
         # vdsl_render_rows_ex writes pixel (x, y) at rgba + (y*W + x)*4: hand it the address
         # that puts row y0 at the start of `out` (only rows [y0, y1) are touched)
         base = out.ctypes.data - y0 * W * 4 * 4
+        if deep is not None:
+            counts, samples = deep
+            cap = samples.shape[2]
+            dbase = samples.ctypes.data - y0 * W * cap * 6 * 4
+            cbase = counts.ctypes.data - y0 * W * 4
         pp = ctypes.byref(params)
         n = y1 - y0
         bands = min(n, (64 if progress else 8) * self.threads)
@@ -210,8 +232,13 @@ class CScene(_Scene):
 
         def one(i):
             a, b = ranges[i]
-            self.lib.vdsl_render_rows_ex(pp, ptr, dsm_ptr, a, b, ctypes.c_void_p(base),
-                                         ctypes.byref(stats[i]))
+            if deep is None:
+                self.lib.vdsl_render_rows_ex(pp, ptr, dsm_ptr, a, b, ctypes.c_void_p(base),
+                                             ctypes.byref(stats[i]))
+            else:
+                self.lib.vdsl_render_rows_deep(pp, ptr, dsm_ptr, a, b, ctypes.c_void_p(base),
+                                               ctypes.c_void_p(dbase), ctypes.c_void_p(cbase),
+                                               cap, ctypes.byref(stats[i]))
             if progress:
                 progress(b - a)
         if self.threads == 1 or len(ranges) <= 1:
@@ -223,7 +250,7 @@ class CScene(_Scene):
         del keep
         return stats
 
-    def _render(self, params, ndsm, scene_data, progress=None, needed=None):
+    def _render(self, params, ndsm, scene_data, progress=None, needed=None, deep_cap=0):
         stats = RenderStats()
         t0 = time.perf_counter()
         dsm, dsm_ptr = None, None
@@ -238,10 +265,15 @@ class CScene(_Scene):
             self.last_dsm = dsm
         t1 = time.perf_counter()
         rgba = np.zeros((params.height, params.width, 4), dtype=np.float32)
-        for st in self.march_rows(params, scene_data, dsm_ptr, 0, params.height, rgba, progress):
+        deep = None
+        if deep_cap:
+            deep = (np.zeros((params.height, params.width), np.int32),
+                    np.zeros((params.height, params.width, deep_cap, 6), np.float32))
+        for st in self.march_rows(params, scene_data, dsm_ptr, 0, params.height, rgba, progress,
+                                  deep):
             stats.merge(st)
         stats.dsm_seconds, stats.render_seconds = t1 - t0, time.perf_counter() - t1
-        return rgba, stats
+        return (rgba, stats) if deep is None else (rgba, stats, deep)
 
 
 class CLScene(_Scene):
