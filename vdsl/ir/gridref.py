@@ -65,11 +65,20 @@ typedef int (*vdsl_grid_gradient_fn)(const void *g, int64_t n, const float *xyz,
                                      int order, int boundary, float *out);
 static vdsl_grid_sample_fn vdsl_grid_sampler;
 static vdsl_grid_gradient_fn vdsl_grid_differ;
-static const void *vdsl_grid_table[64];
+#include <stdlib.h>
+/* The grids by id, copied from the host's array. Ids are the process's registry order, so a
+ * long-lived host (a test worker, an editor session) passes more than any fixed size: the
+ * table grows. A grown table is a new copy and the old one is never freed, so a thread that
+ * reads the table while the host binds again sees either one, both valid for its ids. */
+static const void *const *vdsl_grid_table;
 void vdsl_bind_grids(void *sample, void *gradient, const void **grids, int n) {
   vdsl_grid_sampler = (vdsl_grid_sample_fn)sample;
   vdsl_grid_differ = (vdsl_grid_gradient_fn)gradient;
-  for (int i = 0; i < n && i < 64; ++i) vdsl_grid_table[i] = grids[i];
+  if (n <= 0) return;
+  const void **t = (const void **)malloc(sizeof(void *) * (size_t)n);
+  if (!t) return;
+  for (int i = 0; i < n; ++i) t[i] = grids[i];
+  vdsl_grid_table = t;
 }
 VDSL_INLINE vdsl_real vdsl_gridsample(vdsl_real x, vdsl_real y, vdsl_real z, int gid,
                                       int order, int boundary) {
