@@ -346,20 +346,31 @@ static void run_planes(Job proto, int threads)
 
 /* ---- entry points -------------------------------------------------------------------------- */
 
+/* The entry points' common start: the geometry, the caller's arguments (args_ok), the stencil's
+   coverage of the grid (when `coverage`), and a cleared job over the geometry. */
+static int entry_begin(Geo *g, Job *job, const int32_t n[3], const double h[3], int N, int J,
+                       const double *alpha, int args_ok, int coverage)
+{
+    int e = geo_init(g, n, h, N, J, alpha);
+    if (e)
+        return e;
+    if (!args_ok)
+        return VDSL_MZ_EBADARG;
+    if (coverage && (e = check_coverage(g)))
+        return e;
+    memset(job, 0, sizeof *job);
+    job->g = g;
+    return 0;
+}
+
 int vdsl_meepzoid_rhs(const int32_t n[3], const double h[3], int N, int J, const double *alpha,
                       const double *G, const double *omega, double *B, int threads)
 {
     Geo g;
-    int e = geo_init(&g, n, h, N, J, alpha);
+    Job job;
+    int e = entry_begin(&g, &job, n, h, N, J, alpha, (G || omega) && B, 1);
     if (e)
         return e;
-    if ((!G && !omega) || !B)
-        return VDSL_MZ_EBADARG;
-    if ((e = check_coverage(&g)))
-        return e;
-    Job job;
-    memset(&job, 0, sizeof job);
-    job.g = &g;
     job.kind = JOB_RHS;
     job.G = G;
     job.omega = omega;
@@ -446,16 +457,10 @@ int vdsl_meepzoid_residual(const int32_t n[3], const double h[3], int N, int J, 
                            const double *B, const double *X, double *out, int threads)
 {
     Geo g;
-    int e = geo_init(&g, n, h, N, J, alpha);
+    Job job;
+    int e = entry_begin(&g, &job, n, h, N, J, alpha, B && X && out, 1);
     if (e)
         return e;
-    if (!B || !X || !out)
-        return VDSL_MZ_EBADARG;
-    if ((e = check_coverage(&g)))
-        return e;
-    Job job;
-    memset(&job, 0, sizeof job);
-    job.g = &g;
     job.kind = JOB_RESID;
     job.B = B;
     job.src = X;
@@ -468,15 +473,11 @@ int vdsl_meepzoid_ls_rhs(const int32_t n[3], const double h[3], const double *G,
                          double *rhs, int threads)
 {
     Geo g;
+    Job job;
     const double one = 0.5;
-    int e = geo_init(&g, n, h, 1, 1, &one);
+    int e = entry_begin(&g, &job, n, h, 1, 1, &one, (G || omega) && rhs, 0);
     if (e)
         return e;
-    if ((!G && !omega) || !rhs)
-        return VDSL_MZ_EBADARG;
-    Job job;
-    memset(&job, 0, sizeof job);
-    job.g = &g;
     job.G = G;
     job.omega = omega;
     double *sc = NULL;
