@@ -258,6 +258,9 @@ def iterate(box: Box, omega=None, *, jacobian=None, N: int = 1, J: int = 1, iter
     return IterationResult(X, k, res[:k].copy(), B)
 
 
+PARITY_SLAB = 8      # planes per slab of fit_parity's edge sums
+
+
 def fit_parity(box: Box, X: np.ndarray, omega=None, *, jacobian=None) -> np.ndarray:
     """The order-1 central difference couples a node only to nodes of its own parity
     (i mod 2, j mod 2, k mod 2): eq. 11.20 with N = 1 leaves 8 sublattices, each with its own
@@ -267,24 +270,36 @@ def fit_parity(box: Box, X: np.ndarray, omega=None, *, jacobian=None) -> np.ndar
     idx = [(a, b, c) for a in (0, 1) for b in (0, 1) for c in (0, 1)]
     A = np.zeros((8, 8))
     rhs = np.zeros((8, 3))
-    for d, g in enumerate(edge_targets(box, omega, jacobian=jacobian)):
-        r = np.diff(X, axis=d)
-        r -= box.h[d] * g
-        del g
-        for si, s in enumerate(idx):
-            t = list(s)
-            t[d] ^= 1
-            ti = idx.index(tuple(t))
-            part = r[s[0]::2, s[1]::2, s[2]::2]
-            cnt = part.shape[0] * part.shape[1] * part.shape[2]
-            if not cnt:
-                continue
-            # edge residual after the shift: r + c_t - c_s
-            v = np.zeros(8)
-            v[ti] += 1.0
-            v[si] -= 1.0
-            A += cnt * np.outer(v, v)
-            rhs -= np.outer(v, part.reshape(-1, 3).sum(axis=0))
+    n0 = box.shape[0]
+    w = None if omega is None else np.asarray(omega, dtype=np.float64)
+    J = None if jacobian is None else np.asarray(jacobian, dtype=np.float64)
+    for d in range(3):
+        # edges (i, i + e_d) in slabs of PARITY_SLAB planes along axis 0: the edge targets of a
+        # slab only, so the temporaries are a slab's, not the grid's (docs/meepzoids.md)
+        rows = n0 - 1 if d == 0 else n0
+        for a0 in range(0, rows, PARITY_SLAB):
+            b0 = min(a0 + PARITY_SLAB, rows)
+            hi = b0 + 1 if d == 0 else b0              # the nodes the slab's edges join
+            G = rotation_column(w[a0:hi], d) if J is None else J[a0:hi, ..., :, d]
+            lo_, up_ = [slice(None)] * 3, [slice(None)] * 3
+            lo_[d], up_[d] = slice(None, -1), slice(1, None)
+            r = np.diff(X[a0:hi], axis=d)
+            r -= (0.5 * box.h[d]) * (G[tuple(lo_)] + G[tuple(up_)])
+            del G
+            for si, s in enumerate(idx):
+                t = list(s)
+                t[d] ^= 1
+                ti = idx.index(tuple(t))
+                part = r[(s[0] - a0) % 2::2, s[1]::2, s[2]::2]   # the slab's rows start at a0
+                cnt = part.shape[0] * part.shape[1] * part.shape[2]
+                if not cnt:
+                    continue
+                # edge residual after the shift: r + c_t - c_s
+                v = np.zeros(8)
+                v[ti] += 1.0
+                v[si] -= 1.0
+                A += cnt * np.outer(v, v)
+                rhs -= np.outer(v, part.sum(axis=(0, 1, 2)))
     c = np.linalg.lstsq(A, rhs, rcond=None)[0]
     for si, s in enumerate(idx):
         X[s[0]::2, s[1]::2, s[2]::2] += c[si]
