@@ -58,8 +58,13 @@ def test_simplification_keeps_values(expr, seed):
     assert np.array_equal(np.isnan(a), np.isnan(b))
     m = ~np.isnan(a)
     assert np.allclose(a[m], b[m], rtol=1e-12, atol=1e-12)
-    ops = lambda r: sum(n.op != "const" for n in topo_order([r]))  # noqa: E731 (constants are free)
-    assert ops(s) <= ops(expr)
+    # Simplification never adds an operation (constants are free) but one: pulling a negation
+    # out of a product (a * -b -> -(a * b), the normal form that lets CSE see both spellings
+    # as one) adds a `neg` when the inner -b has another use, so the result may grow by at
+    # most its own negations (-(a - b) -> b - a trades a neg for a sub)
+    ops = lambda r: sum(n.op != "const" for n in topo_order([r]))  # noqa: E731
+    negs = sum(n.op == "neg" for n in topo_order([s]))
+    assert ops(s) <= ops(expr) + negs
 
 
 def test_undefined_derivatives_have_finite_documented_values():

@@ -1,7 +1,7 @@
 """Simplification: a rule table over the generic rewriter.
 
 Rules: constant folding (float64, through the primitive table's NumPy semantics); identities
-x+0, x-0, x*1, x/1, --x, pow(x, 1|2); normal forms for negation and subtraction (x+(-y) -> x-y,
+x+0, x-0, x*1, x/1, --x, |-x|, ||x||, pow(x, 1|2); normal forms for negation and subtraction (x+(-y) -> x-y,
 -(a-b) -> b-a, constants first in commutative operations); select and min/max with equal or
 constant arguments.
 
@@ -133,6 +133,13 @@ def _neg(n):
     return None
 
 
+def _abs(n):
+    (a,) = n.args
+    if a.op in ("neg", "abs"):      # |-a| = |a|, ||a|| = |a|: exact, NaN stays NaN
+        return B.abs_(a.args[0]) if a.op == "neg" else a
+    return None
+
+
 def _pow(n):
     a, b = n.args
     if _c(b, 1.0):
@@ -164,7 +171,8 @@ def _minmax(n):
 
 RULES = {op: [fold] for op in PRIMITIVES if op not in ("const", "var")}
 for _op, _rule in [("add", _add), ("sub", _sub), ("mul", _mul), ("div", _div), ("neg", _neg),
-                   ("pow", _pow), ("select", _select), ("min", _minmax), ("max", _minmax)]:
+                   ("pow", _pow), ("select", _select), ("min", _minmax), ("max", _minmax),
+                   ("abs", _abs)]:
     RULES[_op] = RULES[_op] + [_rule]
 
 
