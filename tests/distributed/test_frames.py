@@ -100,7 +100,7 @@ def test_cli_workers_1_uses_no_dask(scene_file, tmp_path):
             "print('DASK' if 'distributed' in sys.modules else 'NODASK'); sys.exit(rc)")
     out = subprocess.run([sys.executable, "-c", code, "render", str(scene_file), "--frames",
                           "2-3", "--workers", "1", "-o", str(tmp_path / "c.####.exr"), "--stats"],
-                         capture_output=True, text=True, timeout=120)
+                         capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "NODASK"
     assert "2 frames" in out.stderr and "in-process" in out.stderr

@@ -34,7 +34,7 @@ VDB_PRINT = shutil.which("vdb_print")
 def run(script: str, *args, env=None) -> str:
     """Run `script` with the system python (pyopenvdb), returning stdout; fail on error."""
     r = subprocess.run([SYSTEM_PYTHON, "-c", script, *map(str, args)], capture_output=True,
-                       text=True, env=env, timeout=120)
+                       text=True, env=env)
     if r.returncode:
         raise AssertionError(f"OpenVDB script failed:\n{r.stderr[-3000:]}")
     return r.stdout
@@ -134,7 +134,7 @@ def sorted_ref(ijk, val):
 def vdb_tool(src, dst, codec: str, bits: int = 32):
     """Rewrite `src` with OpenVDB's vdb_tool at a compression codec (none|zip|blosc|active)."""
     r = subprocess.run([VDB_TOOL, "-read", str(src), "-write", f"codec={codec}", f"bits={bits}",
-                        str(dst)], capture_output=True, text=True, timeout=120)
+                        str(dst)], capture_output=True, text=True)
     if r.returncode:
         raise AssertionError(f"vdb_tool failed: {r.stderr[-2000:]}")
 

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-oiio = pytest.importorskip("OpenImageIO")
+import OpenImageIO as oiio  # the dev extra (pyproject)
 
 from tests.runtime import _march_helpers as H  # noqa: E402
 from vdsl.formats.deep import DeepImage, read_deep  # noqa: E402

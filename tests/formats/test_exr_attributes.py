@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-oiio = pytest.importorskip("OpenImageIO")
+import OpenImageIO as oiio  # the dev extra (pyproject)
 
 from tests.runtime import _march_helpers as H  # noqa: E402
 from vdsl.formats.image import Image, read_exr  # noqa: E402

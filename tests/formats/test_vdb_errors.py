@@ -8,7 +8,6 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from vdsl.core.errors import VolError
 from vdsl.formats import vdb as V
 
 from ._openvdb import WRITE, needs_openvdb, run
@@ -62,8 +61,8 @@ def test_truncated_everywhere(small, tmp_path):
         bad.write_bytes(data[:k])
         with pytest.raises(V.VdbFileError) as e:
             V.read_vdb(bad)
-        assert str(bad) in str(e.value)
-        assert isinstance(e.value, VolError)
+        msg = e.value.format()       # the one diagnostic formatter: "FILE: error: ..."
+        assert msg.startswith(f"{bad}: error: ") and "Traceback" not in msg
 
 
 @settings(max_examples=150, suppress_health_check=[HealthCheck.function_scoped_fixture])

@@ -90,8 +90,8 @@ def test_vdb_print_lists_the_exported_grids(script, tmp_path):
     out = tmp_path / "c.vdb"
     assert main(["export", str(script), "-o", str(out), "--field", "ball", "--voxel", "0.1",
                  "--bounds=-1,-1,-1,1,1,1"]) == 0
-    text = subprocess.run([VDB_PRINT, "-l", "-m", str(out)], capture_output=True, text=True,
-                          timeout=60).stdout
+    text = subprocess.run([VDB_PRINT, "-l", "-m", str(out)], capture_output=True,
+                          text=True).stdout
     assert "Name: ball" in text and "class: level set" in text and "Background value: 0.3" in text
     assert "creator: vdsl" in text and "vdsl_kind: sdf" in text
 

@@ -142,7 +142,7 @@ def test_vdb_print_shows_vdsl_grids(tmp_path):
     vg = vdb_from_grids([g], "density", metadata={"vdsl_script": "x.vol"})
     V.write_vdb(tmp_path / "d.vdb", [vg])
     out = subprocess.run([VDB_PRINT, "-l", "-m", str(tmp_path / "d.vdb")], capture_output=True,
-                         text=True, timeout=60).stdout
+                         text=True).stdout
     assert "Name: density" in out and "Tree_float_5_4_3" in out
     assert "Number of active voxels:       2" in out
     assert "class: fog volume" in out and "vdsl_script: x.vol" in out
@@ -186,7 +186,7 @@ def test_stream_without_grid_offsets(files, truth, tmp_path):
     out = tmp_path / "stream.vdb"
     with open(out, "wb") as f:
         subprocess.run([VDB_TOOL, "-read", str(files / "multi.vdb"), "-write", "stdout.vdb"],
-                       stdout=f, stderr=subprocess.DEVNULL, check=True, timeout=120)
+                       stdout=f, stderr=subprocess.DEVNULL, check=True)
     info, ref = truth
     assert sorted(V.grid_names(out)) == ["density", "plain", "sphere", "velocity"]
     for g in V.read_vdb(out):

@@ -1,5 +1,6 @@
 """The built-in forms table: completeness, binding, defaults and Bound conventions."""
 import math
+from pathlib import Path
 
 import pytest
 
@@ -8,6 +9,8 @@ from vdsl.model import values as V
 from vdsl.lang.signatures import CONTEXT, FORMS, OPTIONAL, REQUIRED, FieldDefault, is_field_type
 
 from .conftest import checked, kind_of, one_error
+
+VDB_FILE = Path(__file__).resolve().parents[1] / "formats" / "data" / "openvdb12.vdb"
 
 CONTRACT_FORMS = """exp log sqrt sin cos tan abs min max pow clamp dot cross outer length normalize
 transpose union intersect cutout mask ramp blinn shell sphere ellipse torus box plane cone cylinder
@@ -42,13 +45,13 @@ def test_form_entry_complete(name):
 @pytest.mark.parametrize("name", sorted(FORMS))
 def test_every_form_checks_with_required_args(name):
     f = FORMS[name]
-    if f.result == "vdb":
-        pytest.skip("vdb() reads its file at check time: tests/formats/test_vdb_lang.py")
     samples = {"scalar": "x.x", "sdf": "sphere()", "vector": "x", "color": "rgb(1, 1, 1)",
                "matrix": "identity", "any": "x.x", "number": "2", "int": "2",
                "vector3": "(1, 1, 1)", "number|vector3": "2", "scalar|vector": "x.x",
                "scalar|color": "x.x", "scalar|vector|color": "x.x",
-               "aabb": "aabb((0, 0, 0), (1, 1, 1))"}
+               "aabb": "aabb((0, 0, 0), (1, 1, 1))",
+               # vdb() reads its file's header at check time: one written by OpenVDB 12
+               "text": f'"{VDB_FILE}"'}
     args = []
     for p in f.params:
         if p.variadic:

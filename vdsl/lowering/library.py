@@ -327,7 +327,6 @@ def _redistance(L, a):
     return scalar(B.mul(B.sign(f.s), vlen(vsub(p, VARS))), "sdf")
 
 
-
 def _vdb(L, a) -> FieldValue:
     """vdb(file, grid = ...): the file's grid as gridded fields (one gridsample per component),
     read by vdsl/runtime/vdbgrid.py; the checker resolved the path and the grid's name."""
@@ -364,6 +363,7 @@ def _vdb(L, a) -> FieldValue:
 
 
 _VDB_GIDS: dict[int, int] = {}   # id(Grid) -> gridref id (the loader keeps the Grids alive)
+
 
 BUILDERS = {
     **{op: _primitive(op, p.form.params) for op, p in PRIMITIVES.items() if p.form is not None},
