@@ -23,9 +23,12 @@ Runs under 2 s are repeated in new processes (3 in all) and the median is given.
 The breakdown wraps vdsl's own entry points in the child process (exclusive times, children
 subtracted): parse (vdsl.load / import_vm), ir (Program.ir), stamp (stamp(): the template's
 compile and the grid fill, counted whole), prelude (a scene's prelude: lowering and simplifying
-its volumes' fields, and rendering them), ssa (codegen.ssa.linearise), emit (the C/OpenCL
-renderer, the LLVM IR builder), llvm opt (the new pass manager), llvm mc
-(MCJIT machine code), cc (cbuild.build_library: the C compiler), pocl (OpenCL program builds
+its volumes' fields, and rendering them), ssa (codegen.ssa.linearise), guard (ir/guards.py
+unguard: the bounds that free min/max guards), emit (the C/OpenCL renderer, the LLVM IR
+builder and its text), llvm (waiting for the LLVM modules' pass pipelines and code generation,
+which run on their own threads from the moment each module's text is built: the part the emit
+does not overlap), llvm link (MCJIT loading the object files), cc (cbuild.build_library: the C
+compiler), pocl (OpenCL program builds
 and the scene kernels' first launches), first call (a field's first call: for OpenCL, PoCL's
 work-group code), other (the rest: binding, Python).
 """
@@ -39,6 +42,7 @@ import os
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections import defaultdict
 from pathlib import Path
@@ -50,7 +54,8 @@ if str(ROOT) not in sys.path:
 from benchmarks._machine import load_line, machine_line, write_section  # noqa: E402
 
 BACKENDS = ("c", "llvm", "opencl")
-PHASES = ("parse", "ir", "stamp", "prelude", "ssa", "emit", "llvm opt", "llvm mc", "cc", "pocl", "first call", "other")
+PHASES = ("parse", "ir", "stamp", "prelude", "ssa", "guard", "emit", "llvm", "llvm link", "cc", "pocl",
+          "first call", "other")
 REPEAT_BELOW_S = 2.0     # a run shorter than this is repeated (3 runs, median)
 QUICK_EXAMPLES = ("default",)
 
@@ -70,7 +75,9 @@ class Probes:
 
         @functools.wraps(fn)
         def timed(*a, **k):
-            if probes.stack and probes.stack[-1][2]:
+            # the main thread's wall only: the LLVM backend loads its exact fallbacks on a
+            # thread of its own after the library is returned (llvm_jit.LAZY_EXACT)
+            if (probes.stack and probes.stack[-1][2]) or threading.current_thread() is not threading.main_thread():
                 return fn(*a, **k)
             t = time.perf_counter()
             probes.stack.append([phase, 0.0, inclusive])
@@ -113,7 +120,7 @@ class Probes:
 def _import_all():
     """Import every module the compile paths use, so that patching finds their from-imports."""
     import importlib
-    for m in ("vdsl", "vdsl.api.program", "vdsl.backends.c", "vdsl.backends.llvm_jit",
+    for m in ("vdsl", "vdsl.api.program", "vdsl.backends.c", "vdsl.backends.llvm_jit", "vdsl.ir.guards",
               "vdsl.backends.opencl", "vdsl.codegen.ssa", "vdsl.codegen.emit", "vdsl.codegen.llvm",
               "vdsl.codegen.cstyle", "vdsl.rendering.frame", "vdsl.runtime.march",
               "vdsl.scene.prelude", "vdsl.scene.llvm_scene", "vdsl.scene.stamping",
@@ -133,15 +140,18 @@ def install_probes() -> Probes:
     p.patch_method("ir", Program, "ir")
     p.patch_function("stamp", "vdsl.scene.stamping", "_stamp_component", inclusive=True)
     p.patch_function("ssa", "vdsl.codegen.ssa", "linearise")
-    for mod, fn in (("vdsl.codegen.emit", "emit_source"), ("vdsl.codegen.llvm", "emit_module")):
+    for mod, fn in (("vdsl.codegen.emit", "emit_source"), ("vdsl.codegen.llvm", "emit_module"),
+                    ("vdsl.backends.llvm_jit", "_module_text")):
         p.patch_function("emit", mod, fn)
+    p.patch_function("guard", "vdsl.ir.guards", "unguard")
     # a scene's prelude lowers its volumes' fields itself (not through Program.ir): one phase
     for mod, fn in (("vdsl.scene.prelude", "prelude"), ("vdsl.scene.prelude", "prelude_and_data"),
                     ("vdsl.scene.llvm_scene", "prelude")):
         p.patch_function("prelude", mod, fn)
-    p.patch_method("llvm opt", llvm.ModulePassManager, "run")
-    p.patch_method("llvm mc", llvm.ExecutionEngine, "finalize_object")
-    p.patch_function("llvm mc", "llvmlite.binding", "create_mcjit_compiler")
+    from vdsl.backends.llvm_jit import Compiler
+    p.patch_method("llvm", Compiler, "wait")
+    p.patch_method("llvm link", llvm.ExecutionEngine, "finalize_object")
+    p.patch_function("llvm link", "llvmlite.binding", "create_mcjit_compiler")
     p.patch_function("cc", "vdsl.toolchain.cbuild", "build_library")
     p.patch_function("pocl", "vdsl.backends.opencl", "build_program")
     p.patch_function("pocl", "vdsl.runtime.march", "_build_cl")

@@ -60,15 +60,22 @@ def _process_cpu() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def _median_time(fn, repeats: int, cpu: list | None = None) -> tuple[float, object]:
+def _median_time(fn, repeats: int, cpu: list | None = None, between=None,
+                 between_times: list | None = None) -> tuple[float, object]:
     """Median wall time of fn() and its last result; with cpu=[], the median process CPU time
-    per call is appended to it (steadier than wall time on a shared machine)."""
+    per call is appended to it (steadier than wall time on a shared machine). `between`: a
+    baseline called after each call, its times appended to between_times, so the two medians
+    see the same load (the ratio of two runs minutes apart moves by up to 1.5x here)."""
     times, cpus, res = [], [], None
     for _ in range(repeats):
         t, c = time.perf_counter(), _process_cpu()
         res = fn()
         times.append(time.perf_counter() - t)
         cpus.append(_process_cpu() - c)
+        if between is not None:
+            t = time.perf_counter()
+            between()
+            between_times.append(time.perf_counter() - t)
     if cpu is not None:
         cpu.append(statistics.median(cpus))
     return statistics.median(times), res
@@ -132,7 +139,14 @@ def bench_prospero(quick: bool, rows: list, notes: list) -> dict:
     try:
         if quick:
             raise RuntimeError("skipped in a quick run (no compiled backend to compare)")
-        peer = gcc_peer(n, repeats=5)
+        import ctypes
+        import tempfile
+        work = Path(tempfile.mkdtemp(prefix="prospero-peer-"))
+        peer = gcc_peer(n, repeats=5, workdir=work)
+        peer_lib = ctypes.CDLL(str(work / "peer.so"))
+        peer_lib.prospero_peer.argtypes = [ctypes.c_int, ctypes.c_void_p]
+        peer_img = np.empty((n, n), np.float32)
+        peer_call = lambda: peer_lib.prospero_peer(n, peer_img.ctypes.data)   # noqa: E731
         pm = peer.pop("image") < 0    # the .vm's sign: negative inside
         peer["mismatch"] = int((pm != mask.astype(bool)).sum())
         res["peer"] = peer
@@ -140,6 +154,7 @@ def bench_prospero(quick: bool, rows: list, notes: list) -> dict:
                  ["prospero", "gcc peer", "frame_s", peer["frame_s"], "s", "median of 5, all cores"]]
     except Exception as exc:   # no gcc: the table says so
         notes.append(f"the plain-gcc peer did not run: {type(exc).__name__}: {str(exc)[:200]}")
+        peer_call = None
     for be in (() if quick else BACKENDS + (SCALAR_CL,)):
         t0 = time.perf_counter()
         try:
@@ -155,16 +170,18 @@ def bench_prospero(quick: bool, rows: list, notes: list) -> dict:
         f(pts)
         first_s = time.perf_counter() - t1
         cpu: list = []
-        t, v = _median_time(lambda: f(pts), 5, cpu)
+        peer_times: list = []
+        t, v = _median_time(lambda: f(pts), 7, cpu, between=peer_call, between_times=peer_times)
         inside = v.reshape(n, n) > 0
         same = bool(np.array_equal(inside, mask.astype(bool)))
         res["backends"][be] = {"compile_s": compile_s, "first_s": first_s, "frame_s": t, "cpu_s": cpu[0],
                                "inside": int(inside.sum()), "same_mask": same,
-                               "mismatch": int((inside != mask.astype(bool)).sum())}
+                               "mismatch": int((inside != mask.astype(bool)).sum()),
+                               "peer_frame_s": statistics.median(peer_times) if peer_times else None}
         rows += [["prospero", be, "compile_s", compile_s, "s", "build + a 1024-point call"],
                  ["prospero", be, "first_frame_s", first_s, "s", "first full call, cold"],
-                 ["prospero", be, "frame_s", t, "s", "median of 5"],
-                 ["prospero", be, "frame_cpu_s", cpu[0], "s", "process CPU time (all threads), median of 5"],
+                 ["prospero", be, "frame_s", t, "s", "median of 7, the peer called between"],
+                 ["prospero", be, "frame_cpu_s", cpu[0], "s", "process CPU time (all threads), median of 7"],
                  ["prospero", be, "inside", int(inside.sum()), "pixels", ""],
                  ["prospero", be, "mask_equals_tiles", same, "", ""]]
     for th, (med, mn) in tt["wall"].items():
@@ -205,6 +222,13 @@ def bench_pyro(quick: bool, rows: list, notes: list) -> dict:
 
 # ---- report ---------------------------------------------------------------------------------
 
+def _x_peer(r: dict, peer: dict | None) -> str:
+    """frame ÷ the peer's frame measured between its calls (else the peer's own median)."""
+    if not peer:
+        return "–"
+    return f"{r['frame_s'] / (r.get('peer_frame_s') or peer['frame_s']):.2f}"
+
+
 def to_markdown(mach: dict, pro: dict, pyro: dict, notes: list) -> str:
     n, ops = pro["n"], pro["ops"]
     ghz = (mach["mhz"] or 0) / 1e3
@@ -218,7 +242,7 @@ def to_markdown(mach: dict, pro: dict, pyro: dict, notes: list) -> str:
          f"### Prospero, {n}×{n}", "",
          f"The image of ../shared/data/prospero/prospero.vm over x, y in [-1, 1], z = 0; "
          f"{ops} SSA instructions after vdsl's simplifier (import_vm: {pro.get('import_s', float('nan')):.1f} s). Frame = one batch call over the "
-         f"{n * n:,} float32 points; medians of 5. Compile = build (cold build cache) and a "
+         f"{n * n:,} float32 points; medians of 7. Compile = build (cold build cache) and a "
          f"1024-point call; first frame = the first full call after it (OpenCL: PoCL generates "
          f"the work-group code for each launch size at its first launch).", "",
          f"Arithmetic limit = ops × pixels ÷ (cores × SIMD lanes × clock) = {ops} × {n * n:,} ÷ "
@@ -230,7 +254,8 @@ def to_markdown(mach: dict, pro: dict, pyro: dict, notes: list) -> str:
           f"itself (`benchmarks/prospero_bench.py vm_to_c`, one statement per instruction, "
           f"not vdsl's code generator), built cold with `{peer['command']}` "
           f"({peer['source_bytes'] / 1e3:.0f} KB of C), rows on all cores, the pixel loop left to "
-          f"gcc's vectoriser; × peer = frame time ÷ the peer's, compile ÷ peer = compile time ÷ "
+          f"gcc's vectoriser; × peer = frame time ÷ the peer's, the peer called after each of the "
+          f"backend's 7 calls (so both medians see the same load); compile ÷ peer = compile time ÷ "
           f"the peer's build." if peer else "The plain-gcc peer did not run (see the notes)."), "",
          "| evaluator | compile s | compile ÷ peer | first frame s | frame ms | × peer | CPU ms (all threads) | × NumPy | ÷ arithmetic limit | inside pixels | mask = tiles |",
          "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
@@ -247,7 +272,7 @@ def to_markdown(mach: dict, pro: dict, pyro: dict, notes: list) -> str:
              f"{np_s * 1e3:.0f} | {vs_peer(np_s)} | – | 1 | {np_s / limit:.0f} | – | – |")
     for be, r in pro["backends"].items():
         L.append(f"| {be} | {r['compile_s']:.1f} | {vs_peer(r['compile_s'], 'compile_s')} | "
-                 f"{r['first_s']:.2f} | {r['frame_s'] * 1e3:.1f} | {vs_peer(r['frame_s'])} | "
+                 f"{r['first_s']:.2f} | {r['frame_s'] * 1e3:.1f} | {_x_peer(r, peer)} | "
                  f"{r['cpu_s'] * 1e3:.0f} | {np_s / r['frame_s']:.0f} | "
                  f"{r['frame_s'] / limit:.1f} | {r['inside']:,} | "
                  f"{'yes' if r['same_mask'] else 'NO (' + str(r['mismatch']) + ' pixels)'} |")
@@ -280,7 +305,7 @@ def to_markdown(mach: dict, pro: dict, pyro: dict, notes: list) -> str:
     goal = {"c": 1.25, "llvm": 1.25, "opencl": 2.0}
     for be, r in pro["backends"].items():
         if peer and be in goal:
-            x, cx = r["frame_s"] / peer["frame_s"], r["compile_s"] / peer["compile_s"]
+            x, cx = r["frame_s"] / (r.get("peer_frame_s") or peer["frame_s"]), r["compile_s"] / peer["compile_s"]
             cgoal = {"llvm": 0.1, "c": 1.0}.get(be)
             tg.append(f"- {be} brute force {x:.2f}× the gcc peer "
                       f"({'met' if x <= goal[be] else 'NOT met'}: ≤ {goal[be]}×)"
@@ -329,7 +354,9 @@ def to_markdown(mach: dict, pro: dict, pyro: dict, notes: list) -> str:
           "float32 on a 2-core AMD EPYC, its code 1.8× slower).",
           "- **C**: brute force, the generated C99 compiled by cc on both cores: explicit SIMD "
           "(the `c_simd` dialect, GCC vector types of VDSL_LANES = 8 float32 lanes on AVX2, 16 on "
-          "AVX-512), W points per step of the batch loop; bodies over 1,500 operations are split "
+          "AVX-512), W points per step of the batch loop, min/max without their NaN guard where "
+          "ir/guards.py proves the second operand never NaN in the cube |x|, |y|, |z| <= 2^20 "
+          "(lanes outside it take the scalar body); bodies over 1,500 operations are split "
           "into `noinline` parts, and sources above 400 KB build at `-O1 -fno-tree-dse -fno-dse` "
           "(Prospero's gradient: 219 s → 13 s to build).",
           "- **OpenCL**: brute force on PoCL's CPU device (all cores), the `_batch_simd` kernel: "

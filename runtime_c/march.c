@@ -129,7 +129,8 @@ VDSL_INLINE void vdsl_ray_intervals(vdsl_params_ptr p, int nv, const vdsl_real o
     }
 }
 
-/* First occupied interval [a, b] of volume v with b > t (strict). */
+/* First occupied interval [a, b] of volume v with b > t (strict): 1, or 2 where b is only
+   where the hook stopped looking (the interval may go on: march.h (c)); 0 if none. */
 VDSL_INLINE int vdsl_next_interval(VDSL_SCENE_DATA_T scene, const vdsl_ray_iv *r, int v,
                                    vdsl_real t, vdsl_real *a, vdsl_real *b) {
     if (!r->ok[v] || !(r->b[v] > t)) return 0;
@@ -151,24 +152,42 @@ VDSL_INLINE int vdsl_next_interval(VDSL_SCENE_DATA_T scene, const vdsl_ray_iv *r
 VDSL_INLINE int vdsl_find_segment(VDSL_SCENE_DATA_T scene, const vdsl_ray_iv *r, int nv,
                                   vdsl_real t, vdsl_real *seg_lo, vdsl_real *seg_hi) {
     vdsl_real lo = VR(INFINITY);
+    /* nv is a runtime count up to VDSL_MAX_VOLUMES (the test hooks pass p->num_volumes) */
+    vdsl_real fa[VDSL_MAX_VOLUMES], fb[VDSL_MAX_VOLUMES];
+    int fr[VDSL_MAX_VOLUMES];
     int found = 0;
     for (int v = 0; v < nv; ++v) {
-        vdsl_real a, b;
-        if (vdsl_next_interval(scene, r, v, t, &a, &b)) {
+        vdsl_real a = VR(0), b = VR(0);
+        fr[v] = vdsl_next_interval(scene, r, v, t, &a, &b);
+        if (fr[v]) {
             if (a < t) a = t;
             if (!found || a < lo) lo = a;
             found = 1;
         }
+        fa[v] = a; fb[v] = b;
     }
     if (!found) return 0;
+    /* The first answers that start at lo already give the intervals holding lo (asking again
+       at lo would cost the hooks another search).  Splitting a component anywhere is allowed
+       (the next search starts where this segment ends, and march_next snaps both ends to the
+       lattice), so a "provisional" end (2: a Lipschitz hook stopped looking there) stops the
+       merging: the hook is asked again only once the march gets there. */
     vdsl_real hi = lo;
-    int changed = 1;
+    int more = 1;
+    for (int v = 0; v < nv; ++v)
+        if (fr[v] && fa[v] <= lo) {
+            if (fb[v] > hi) hi = fb[v];
+            if (fr[v] == 2) more = 0;
+        }
+    int changed = more;
     while (changed) {           /* hi strictly increases through interval ends: terminates */
         changed = 0;
         for (int v = 0; v < nv; ++v) {
             vdsl_real a, b;
-            if (vdsl_next_interval(scene, r, v, hi, &a, &b) && a <= hi) {
+            int rr = vdsl_next_interval(scene, r, v, hi, &a, &b);
+            if (rr && a <= hi) {
                 hi = b;
+                if (rr == 2) { changed = 0; break; }
                 changed = 1;
             }
         }

@@ -72,6 +72,9 @@
  *           possibly non-zero density of volume v with b > t STRICTLY and box0 <= a <= b <= box1
  *           (a may be < t), or 0 if there is none.  The default (no hook) returns [box0, box1]
  *           when box1 > t.  Strictness of b > t is what makes the segment loop terminate.
+ *           It may return 2 instead of 1 where b is only where it stopped looking (density may
+ *           go on past b; it will be asked again at b): vdsl_find_segment then merges no
+ *           further (skip.h vdsl_lip_next, the Lipschitz skip, does so inside dense stretches).
  *           With a hook, march.c widens each segment to the lattice points around it
  *           (vdsl_snap_segment), so a hook whose gaps hold no density changes no pixel.
  *           vdsl/scene/skipping.py generates one (runtime_c/skip.h: a DDA through interval-

@@ -36,10 +36,12 @@ VDSL_INLINE int vdsl_skip_occupied(VDSL_GLOBAL const float *g, const int c[3], c
 }
 
 /* The first run of possibly non-zero cells along x(s) = o + s d that ends after t, clipped to
-   [box0, box1] (the ray's interval in the volume's AABB): 1 and [*a, *b], or 0 if none. */
-VDSL_INLINE int vdsl_skip_next(VDSL_GLOBAL const float *g, const vdsl_real o[3],
+   [box0, box1] (the ray's interval in the volume's AABB): 1 and [*a, *b], or 0 if none.
+   horizon: stop walking the run once it reaches this far past max(its start, t), returning 2
+   and [*a, *b] with *b where the walk stopped (the run may go on; INFINITY: never). */
+VDSL_INLINE int vdsl_skip_walk(VDSL_GLOBAL const float *g, const vdsl_real o[3],
                                const vdsl_real d[3], vdsl_real box0, vdsl_real box1,
-                               vdsl_real t, vdsl_real *a, vdsl_real *b) {
+                               vdsl_real t, vdsl_real horizon, vdsl_real *a, vdsl_real *b) {
     if (!(box1 > t)) return 0;
     vdsl_real s = t > box0 ? t : box0;
     vdsl_real lo[3], h[3];
@@ -80,6 +82,7 @@ VDSL_INLINE int vdsl_skip_next(VDSL_GLOBAL const float *g, const vdsl_real o[3],
             if (in_run) { *a = ra; *b = box1; return 1; }
             return 0;
         }
+        if (in_run && te - (ra > t ? ra : t) >= horizon) { *a = ra; *b = te; return 2; }
         if (te > s) s = te;
         c[ax] += st[ax];
         if (c[ax] < 0 || c[ax] >= n[ax]) break;   /* off the grid before box1: rounding */
@@ -88,5 +91,85 @@ VDSL_INLINE int vdsl_skip_next(VDSL_GLOBAL const float *g, const vdsl_real o[3],
     *b = box1;
     return 1;
 }
+
+VDSL_INLINE int vdsl_skip_next(VDSL_GLOBAL const float *g, const vdsl_real o[3],
+                               const vdsl_real d[3], vdsl_real box0, vdsl_real box1,
+                               vdsl_real t, vdsl_real *a, vdsl_real *b) {
+    return vdsl_skip_walk(g, o, d, box0, box1, t, (vdsl_real)INFINITY, a, b);
+}
+
+/* ------------------------------------------------------------------------------------------
+ * Lipschitz skipping (vdsl/scene/lipschitz.py, docs/marcher.md §3 "Lipschitz skipping").
+ * The compiler proved, for volume v, a sub-expression s of its density (signed so that) the
+ * compiled density is <= 0 wherever the compiled s >= thr0, that s is L-Lipschitz over the
+ * (padded) box, and that the compiled s is within E of the real s there.  With
+ * thr = thr0 + 2E (+ rounding) and inv_l <= 1/L, at a ray point p where s(p) > thr the
+ * density is 0 in the ball of radius (s(p) - thr) / L around p, less the position rounding
+ * of p and of the sample points (perr (|w| + 1): 2^-19 of the coordinates' and the ray
+ * parameter's magnitude, far above the few ulps the march's o + t d is off).
+ * The prelude defines, before including this file (VDSL_HAS_LIPSCHITZ):
+ *     VDSL_INLINE VDSL_REAL vdsl_scene_lipschitz(VDSL_SCENE_DATA_T scene, int v,
+ *                                                VDSL_REAL x, VDSL_REAL y, VDSL_REAL z);
+ * (the signed s of volume v, compiled like the density).
+ * vdsl_lip_next is vdsl_scene_next_interval for such a volume: inside the grid's runs (g; 0:
+ * no grid, the whole box; each run walked at most 4 strides ahead, vdsl_skip_walk) it
+ * sphere-traces from t, stepping over each proved ball, and stops where a ball is smaller
+ * than gmin (not worth an evaluation): returns 1 and [a, b] with b the grid run's end, or 2
+ * and [a, b] with b = a + max(stride, the distance over which s stays below thr) or where the
+ * run's walk stopped: b is only where this answer stops looking (march.c vdsl_find_segment
+ * does not merge past it, and asks again there); 0 when nothing is left before box1.  NaN s:
+ * no skip.
+ * ------------------------------------------------------------------------------------------ */
+#if defined(VDSL_HAS_LIPSCHITZ) && VDSL_HAS_LIPSCHITZ
+#ifndef VDSL_LIP_ITERS
+#define VDSL_LIP_ITERS 48
+#endif
+VDSL_INLINE int vdsl_lip_next(VDSL_SCENE_DATA_T scene, int v, VDSL_GLOBAL const float *g,
+                              const vdsl_real o[3], const vdsl_real d[3], vdsl_real box0,
+                              vdsl_real box1, vdsl_real t, vdsl_real *a, vdsl_real *b,
+                              vdsl_real thr, vdsl_real inv_l, vdsl_real perr, vdsl_real gmin,
+                              vdsl_real stride) {
+    const vdsl_real shrink = (vdsl_real)0.9999847412109375;   /* 1 - 2^-16 */
+    const vdsl_real horizon = (vdsl_real)4 * stride;
+    vdsl_real u = t, ra = (vdsl_real)0, rb = -(vdsl_real)INFINITY;
+    int rc = 1;                             /* the run's code: 2 if rb is where the walk stopped */
+    for (int it = 0; it < VDSL_LIP_ITERS; ++it) {
+        if (!(u < rb)) {                    /* past the run known so far: the next one from u */
+            if (g) {
+                rc = vdsl_skip_walk(g, o, d, box0, box1, u, horizon, &ra, &rb);
+                if (!rc) return 0;
+            } else {
+                if (!(box1 > u)) return 0;
+                ra = box0; rb = box1; rc = 1;
+            }
+        }
+        vdsl_real w = ra > u ? ra : u;      /* box0 <= w < rb <= box1, or w = rb (a point run) */
+        vdsl_real s = vdsl_scene_lipschitz(scene, v, o[0] + w * d[0], o[1] + w * d[1],
+                                           o[2] + w * d[2]);
+        vdsl_real R = (s - thr) * inv_l;    /* the proved ball's radius (NaN: none) */
+        vdsl_real gap = (R * shrink - perr * ((w < (vdsl_real)0 ? -w : w) + (vdsl_real)1)) * shrink;
+        if (!(gap >= gmin)) {               /* no ball worth it (or NaN): non-empty from w */
+            vdsl_real len = -R > stride ? -R : stride;
+            vdsl_real e = w + len;
+            if (!(e > w)) e = rb;
+            if (e > rb && rc == 2 && g) {   /* deep inside: the run's end further on */
+                vdsl_real a2, b2;
+                int r2 = vdsl_skip_walk(g, o, d, box0, box1, w, e - w, &a2, &b2);
+                if (r2 && a2 <= w && b2 > rb) { rb = b2; rc = r2; }   /* the same run, longer */
+            }
+            *a = w;
+            if (!(e < rb)) { *b = rb; return rc; }
+            *b = e;
+            return 2;
+        }
+        u = w + gap;                        /* [w, w + gap] holds no sample with density */
+        if (!(u < box1)) return 0;
+    }
+    vdsl_real e = u + stride;               /* a grazing ray: march a stretch, then ask again */
+    *a = u;
+    *b = (e > u && e < box1) ? e : box1;
+    return 2;
+}
+#endif
 
 #endif

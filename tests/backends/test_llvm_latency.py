@@ -1,42 +1,24 @@
-"""LLVM compile latency (vdsl/backends/llvm_jit.py): the measure that decides whether the loop
-vectoriser runs, and that the code compiled either way computes the field exactly."""
+"""LLVM compile latency (vdsl/backends/llvm_jit.py): the batch entries are explicit vector IR
+compiled without the loop vectoriser, in modules built and compiled side by side; what that
+must not change is the values. Long arithmetic chains (which made the loop vectoriser's cost
+quadratic) compute exactly, and a field split over several modules links and agrees."""
+import os
+
 import numpy as np
 import pytest
 
-from vdsl.backends.llvm_jit import VECTORIZE_WORK, LLVMLibrary, chain_work
+from vdsl.backends.llvm_jit import LLVMLibrary
 from vdsl.codegen.emit import FieldIR
-from vdsl.codegen.llvm import emit_llvm
 from vdsl.ir import build as B
 from vdsl.ir.node import X, Y
 
 
-def horner(n, sqrt_every=0):
-    """v <- v * y + x, n times: a chain of 2n arithmetic instructions (a sqrt after every
-    `sqrt_every` steps ends the chain there)."""
+def horner(n):
+    """v <- v * y + x, n times: a chain of 2n arithmetic instructions."""
     v = X
-    for k in range(1, n + 1):
+    for _ in range(n):
         v = B.add(B.mul(v, Y), X)
-        if sqrt_every and k % sqrt_every == 0:
-            v = B.sqrt(v)
     return v
-
-
-def field(root):
-    return [FieldIR("f", "scalar", (root,), None)]
-
-
-def test_chain_work_of_one_chain_is_a_triangular_number():
-    # instruction i of the chain ends a chain of i arithmetic instructions: 1 + 2 + ... + 2n
-    # (the batch and grid loops' own index arithmetic is far less)
-    for n in (20, 50):
-        assert chain_work(emit_llvm(field(horner(n)), "float64")) == n * (2 * n + 1)
-
-
-def test_calls_end_chains():
-    # each sqrt (a call) restarts the chain: n blocks of (fmul 1, fadd 2, sqrt 0)
-    assert chain_work(emit_llvm(field(horner(40, sqrt_every=1)), "float32")) == 40 * 3
-    # blocks of 4 steps: 1 + ... + 8 = 36 per block, the sqrt 0
-    assert chain_work(emit_llvm(field(horner(40, sqrt_every=4)), "float32")) == 10 * 36
 
 
 def reference(n, pts):
@@ -48,9 +30,18 @@ def reference(n, pts):
 
 
 @pytest.mark.parametrize("n", [300, 600])
-def test_either_side_of_the_threshold_the_code_is_exact(n):
-    lib = LLVMLibrary(field(horner(n)), "float64")
-    assert lib.vectorize_work == n * (2 * n + 1)
-    assert (lib.vectorize_work > VECTORIZE_WORK) == (n == 600)   # 600: no loop vectoriser
-    pts = np.random.default_rng(n).uniform(-0.9, 0.9, (1001, 3))  # an odd count: remainder loop
+def test_long_chains_are_exact(n):
+    lib = LLVMLibrary([FieldIR("f", "scalar", (horner(n),), None)], "float64")
+    pts = np.random.default_rng(n).uniform(-0.9, 0.9, (1001, 3))  # an odd count: a partial group
     assert np.array_equal(lib.run("vdsl_f", pts)[:, 0], reference(n, pts))
+
+
+def test_fields_spread_over_modules_link_and_agree():
+    """Three fields over two modules (and over one): every batch entry is found and exact."""
+    fields = [FieldIR(f"f{n}", "scalar", (horner(n),), None) for n in (40, 30, 20)]
+    pts = np.random.default_rng(1).uniform(-0.9, 0.9, (77, 3))
+    for parts in (1, 2):
+        lib = LLVMLibrary(fields, "float64", parts=parts)
+        assert len(lib.timings["modules"]) == min(parts, len(fields), os.cpu_count() or 1)
+        for n in (40, 30, 20):
+            assert np.array_equal(lib.run(f"vdsl_f{n}", pts)[:, 0], reference(n, pts))

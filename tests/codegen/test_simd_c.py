@@ -219,7 +219,8 @@ def test_a_long_body_is_split_and_keeps_its_bits():
     comps = (vals[-1], vals[-7], vals[len(vals) // 3])
     fir = FieldIR("f", "vector", comps, None)
     src = emit_source([fir], "c", "float32")
-    assert "vdsl_f_veval_p2(" in src and "vdsl_f_eval_p2(" in src
+    # the vector body split too: the guarded one, or the unguarded one (ir/guards.py)
+    assert ("vdsl_f_veval_p2(" in src or "vdsl_f_vfast_p2(" in src) and "vdsl_f_eval_p2(" in src
     pts = np.random.default_rng(6).uniform(-1, 1, (333, 3)).astype(np.float32)
     vec, sca = build_both(fir, "float32")
     a = vec.run("vdsl_f", pts)

@@ -14,6 +14,8 @@ KINKS = {
     "abs": lambda a: np.abs(a),
     "min": lambda a, b: np.abs(a - b),
     "max": lambda a, b: np.abs(a - b),
+    "min_ordered": lambda a, b: np.abs(a - b),     # min/max as ir/guards.py relabels them
+    "max_ordered": lambda a, b: np.abs(a - b),
     "floor": lambda a: np.abs(a - np.round(a)),
     "gt": lambda a, b: np.abs(a - b),
     "ge": lambda a, b: np.abs(a - b),

@@ -1,40 +1,61 @@
-"""The LLVM backend: llvmlite IR, optimised with the new pass manager, run by MCJIT.
+"""The LLVM backend: llvmlite IR, optimised with the new pass manager, linked by MCJIT.
 
-An LLVMLibrary owns its execution engine (and so the machine code): a Field keeps its library
-alive, and the engine is dropped with it.
+An LLVMLibrary owns its execution engines (and so the machine code): a Field keeps its library
+alive, and the engines are dropped with it.
 
-Compile latency. Only the `<fn>_batch` entries are called from here (unless export_all), so
-the point functions and `<fn>_grid` loops of the emitted module are made internal before
-optimising: the point function is inlined into the batch loop and dropped, the grid loop is
-dropped unoptimised, and O3 works on one copy of each body instead of three (the batch entry
-gets the same machine code). The loop vectoriser's cost on one loop grows with the body's
-size times the length of its arithmetic chains (LLVM 22's VPlan CSE infers each recipe's type
-afresh by walking its chain): the 7,900-instruction layer3 gradient of fig_11_5_cumulo took
-14 s to optimise in float64 and 30 s in float32 (2.3 s without it, for code 1.8x slower).
-Above VECTORIZE_WORK the loop is left to the SLP vectoriser alone; of the examples' 176
-entries only that one is above it (and Prospero's gradient), docs/performance.md.
+Compile latency. The batch entries are explicit vector IR (vdsl/codegen/llvm.py), so the
+pipeline runs without the loop and SLP vectorisers (the loop vectoriser was the costliest pass
+on long fields, and its scalar remainder loop a second copy of each body for code generation).
+Only what is called is emitted: by default the `<fn>_batch` entries; export_all adds every
+entry of docs/embedding.md, `points` the point functions. The batches are spread over up to
+PARTS modules by size; each module is compiled on its own thread from the moment its text is
+built (in its own LLVM context and target machine, to an object file), and the objects are
+linked into one engine. llvmlite serialises its C calls under one lock; the two long ones (the
+pass pipeline, code generation) touch only their own context and target machine, so they are
+made on the unlocked C function (`_unlocked`).
+
+Guards. Where vdsl/ir/guards.py frees min/max of their NaN test (Prospero: all 2,878), the
+batch runs the unguarded body for groups of points inside its cube and the exact point
+function per lane otherwise. That exact function is needed only off the cube, so (LAZY_EXACT)
+it is built and compiled after the library is returned, on a background thread, at LLVM's O0
+(COLD: the same operations, so the same values); its address goes into the batch's
+EXACT_POINTER global. `run` waits for it where a point lies outside the cube, the scenes wait
+for it before marching (scene/llvm_scene.py), and the batch entry itself yields until it is
+set, so no caller can see a missing fallback.
 """
 from __future__ import annotations
 
+import atexit
 import ctypes
 import ctypes.util
-import re
+import os
 import threading
+import time
 
 import llvmlite.binding as llvm
 import numpy as np
+from llvmlite import ir
+from llvmlite.binding import ffi
 
-from vdsl.codegen.emit import FieldIR, entry_names
-from vdsl.codegen.llvm import emit_module
+from vdsl.codegen.emit import FieldIR
+from vdsl.codegen.llvm import EXACT_POINTER, check_fields, default_guard, emit_into, entries, host_lanes, host_x86
+from vdsl.codegen.text import llvm_string
 from vdsl.core.errors import InternalError
 from vdsl.backends.base import DTYPE, Executable, split_run
 
 _init_lock = threading.Lock()
 _initialised = False
+PARTS = 2                # modules compiled side by side (at most the core count)
+# the new pass manager's O2. On explicit vector IR O1-O3 compile and run alike (Prospero); O0
+# (no IR pass) compiles noise fields ~30% sooner but runs Prospero's gradient 1.7x slower
+SPEED_LEVEL = 2
+_DEFAULT = object()
+LAZY_EXACT = True        # compile guarded batches' exact fallbacks after returning (below)
 
 
-def _machine():
-    """A fresh target machine: an MCJIT engine takes ownership of the one it is given."""
+def _machine(opt: int = 3):
+    """A fresh target machine (code generation level `opt`): an MCJIT engine takes ownership
+    of the one it is given."""
     global _initialised
     with _init_lock:
         if not _initialised:
@@ -50,85 +71,253 @@ def _machine():
             _initialised = True
     target = llvm.Target.from_default_triple()
     return target.create_target_machine(
-        cpu=llvm.get_host_cpu_name(), features=llvm.get_host_cpu_features().flatten(), opt=3)
+        cpu=llvm.get_host_cpu_name(), features=llvm.get_host_cpu_features().flatten(), opt=opt)
 
 
-# chain_work() above which the loop vectoriser is not run: the largest example entry below it
-# (fig_11_7_ppt_torus's gradient, 4e5) vectorises in ~2 s; fig_11_5_cumulo's layer3 gradient
-# (1.1e6) took 14-33 s
-VECTORIZE_WORK = 600_000
-# instructions whose result type the vectoriser reads off their operands (so its type inference
-# walks back through them); calls, loads, casts and compares end a chain
-_CHAIN_OPS = frozenset({"fadd", "fsub", "fmul", "fdiv", "frem", "fneg", "add", "sub", "mul",
-                        "xor", "and", "or", "shl", "lshr", "ashr", "select"})
-_DEF = re.compile(r'^\s*(%"[^"]+"|%[-\w.$]+) = (\w+) (.*)$', re.M)
-_USE = re.compile(r'%"[^"]+"|%[-\w.$]+')
+def _unlocked(name: str):
+    """llvmlite's C function `name` without its global lock (or with it, if this llvmlite
+    keeps the function elsewhere)."""
+    fn = getattr(ffi.lib, name)
+    return getattr(fn, "_cfn", fn)
 
 
-def chain_work(ir_text: str) -> int:
-    """Per function, the sum over its instructions of the longest chain of arithmetic ending at
-    each (a chain restarts at a call, load, cast or compare), which the loop vectoriser's cost
-    on the loop the function is inlined into grows with; the largest over the module. Linear in
-    the text (~20 ms for 8,000 instructions)."""
-    most = 0
-    for body in ir_text.split("\ndefine ")[1:]:      # value names are local to a function
-        depth: dict[str, int] = {}
-        total = 0
-        for name, op, rest in _DEF.findall(body):
-            d = 0
-            if op in _CHAIN_OPS:
-                d = 1 + max((depth.get(u, 0) for u in _USE.findall(rest)), default=0)
-            depth[name] = d
-            total += d
-        most = max(most, total)
-    return most
+def _optimise(mod, tm, speed_level: int) -> None:
+    pto = llvm.PipelineTuningOptions(speed_level=speed_level)
+    pto.loop_vectorization = False
+    pto.slp_vectorization = False
+    pb = llvm.create_pass_builder(tm, pto)
+    pm = pb.getModulePassManager()
+    _unlocked("LLVMPY_RunNewModulePassManager")(pm, mod, pb)
+
+
+def _object_code(mod, tm) -> bytes:
+    with ffi.OutputString() as err:
+        mb = _unlocked("LLVMPY_TargetMachineEmitToMemory")(tm, mod, 1, err)
+        if not mb:
+            raise RuntimeError(str(err))
+    try:
+        return ctypes.string_at(ffi.lib.LLVMPY_GetBufferStart(mb), ffi.lib.LLVMPY_GetBufferSize(mb))
+    finally:
+        ffi.lib.LLVMPY_DisposeMemoryBuffer(mb)
+
+
+def _failed(text: str, exc: Exception):
+    """Invalid generated IR is vdsl's bug: keep the evidence."""
+    import hashlib
+
+    from vdsl.toolchain.cbuild import cache_dir
+    path = cache_dir() / f"failed-{hashlib.sha256(text.encode()).hexdigest()[:16]}.ll"
+    path.write_text(text)
+    return InternalError(f"generated LLVM IR is invalid; it is saved in {path}\n{str(exc)[:2000]}")
+
+
+# (pass pipeline speed level, code generation level): hot code (what is called), and the exact
+# point functions that guarded batches fall back to only for points outside their cube, which
+# LLVM's O0 (FastISel, the fast register allocator) compiles ~2x sooner (the same operations:
+# no level changes a floating-point result)
+HOT = (SPEED_LEVEL, 3)
+COLD = (0, 0)
+
+
+def compile_text(text: str, levels=HOT, timings: dict | None = None) -> bytes:
+    """Object code of one module text, in a fresh LLVM context and target machine."""
+    t0 = time.perf_counter()
+    ctx = llvm.create_context()
+    tm = _machine(levels[1])
+    try:
+        mod = llvm.parse_assembly(text, context=ctx)
+        mod.verify()
+    except RuntimeError as exc:
+        raise _failed(text, exc) from None
+    t1 = time.perf_counter()
+    _optimise(mod, tm, levels[0])
+    t2 = time.perf_counter()
+    obj = _object_code(mod, tm)
+    if timings is not None:
+        timings.update(parse=t1 - t0, opt=t2 - t1, mc=time.perf_counter() - t2)
+    mod.close()
+    return obj
+
+
+class Compiler:
+    """Module texts to object code, each on its own thread as soon as it is submitted (the
+    Python that builds the next text runs meanwhile: llvmlite's long calls release the GIL)."""
+
+    def __init__(self):
+        self.jobs: list = []       # [thread, object or None, error or None, timings]
+
+    def submit(self, text: str, levels=HOT, label: str = "") -> None:
+        job = [None, None, None, {"label": label}]
+
+        def run():
+            try:
+                job[1] = compile_text(text, levels, job[3])
+            except BaseException as exc:      # re-raised on the caller's thread in wait()
+                job[2] = exc
+
+        job[0] = threading.Thread(target=run, name=f"vdsl-llvm-{label}", daemon=True)
+        job[0].start()
+        self.jobs.append(job)
+
+    def wait(self) -> list[bytes]:
+        for job in self.jobs:
+            job[0].join()
+        for job in self.jobs:
+            if job[2] is not None:
+                raise job[2]
+        return [job[1] for job in self.jobs]
+
+    @property
+    def timings(self) -> list[dict]:
+        return [job[3] for job in self.jobs]
+
+
+_pending: set = set()           # background compiles of exact point functions
+
+
+@atexit.register
+def _join_pending():
+    """LLVM must not be torn down under a thread still compiling."""
+    for t in list(_pending):
+        t.join()
+
+
+def _link(objs: list[bytes]):
+    engine = llvm.create_mcjit_compiler(llvm.parse_assembly(""), _machine())
+    for obj in objs:
+        engine.add_object_file(llvm.ObjectFileRef.from_data(obj))
+    engine.finalize_object()
+    return engine
+
+
+def _partition(units: list[tuple[int, object]], parts: int) -> list[list]:
+    """Units (weight, item) into at most `parts` bins of about equal weight, heaviest first."""
+    bins: list[list] = [[] for _ in range(max(1, parts))]
+    load = [0] * len(bins)
+    for w, item in sorted(units, key=lambda u: -u[0]):
+        i = load.index(min(load))
+        bins[i].append(item)
+        load[i] += w
+    return [b for b in bins if b]
+
+
+def _build_text(emit) -> str:
+    module = ir.Module(name=llvm_string("vdsl"))
+    emit(module)
+    return str(module)
+
+
+def _module_text(emit) -> str:
+    """A module's text, on the caller's thread (benchmarks/compile_bench.py times this)."""
+    return _build_text(emit)
 
 
 class LLVMLibrary(Executable):
     """export_all keeps every entry of docs/embedding.md (<fn>, <fn>_batch, <fn>_grid) callable
-    through self.engine, each optimised; by default only the batch entries are."""
+    through self.engine; by default only the batch entries are (and the point functions with
+    `points`). `guard` (default: vdsl.ir.guards.unguard where it exists) gives each entry a
+    fast body for points inside a cube; None compiles the exact body only."""
 
-    def __init__(self, fields: list[FieldIR], precision: str = "float32", export_all: bool = False):
+    def __init__(self, fields: list[FieldIR], precision: str = "float32", export_all: bool = False,
+                 points: bool = False, parts: int | None = None, guard=_DEFAULT):
         self.precision = precision
-        tm = _machine()
-        self.ir_text = str(emit_module(fields, precision))
-        try:
-            mod = llvm.parse_assembly(self.ir_text)
-            mod.verify()
-        except RuntimeError as exc:  # invalid generated IR is vdsl's bug: keep the evidence
-            import hashlib
+        t0 = time.perf_counter()
+        check_fields(fields)
+        self.lanes = lanes = host_lanes(precision)
+        x86 = host_x86()
+        guard = default_guard() if guard is _DEFAULT else guard
+        parts = min(parts or PARTS, os.cpu_count() or 1)
+        comp = Compiler()
+        texts = []
 
-            from vdsl.toolchain.cbuild import cache_dir
-            path = cache_dir() / f"failed-{hashlib.sha256(self.ir_text.encode()).hexdigest()[:16]}.ll"
-            path.write_text(self.ir_text)
-            raise InternalError(f"generated LLVM IR is invalid; it is saved in {path}\n{str(exc)[:2000]}") from None
-        if not export_all:            # what is never called from here need not be optimised
-            entries = {f"{fn}_batch" for f in fields for fn, _ in entry_names(f)}
-            for fn in mod.functions:
-                if not fn.is_declaration and fn.name not in entries:
-                    fn.linkage = llvm.Linkage.internal
-        self.vectorize_work = chain_work(self.ir_text)
-        pto = llvm.PipelineTuningOptions(speed_level=3)
-        pto.loop_vectorization = self.vectorize_work <= VECTORIZE_WORK
-        pto.slp_vectorization = True
-        pb = llvm.create_pass_builder(tm, pto)
-        pb.getModulePassManager().run(mod, pb)
-        self.module = mod
-        self.engine = llvm.create_mcjit_compiler(mod, tm)
-        self.engine.finalize_object()
+        def submit(emit, levels, label):
+            texts.append(_module_text(emit))
+            comp.submit(texts[-1], levels, label)
+
+        # the batches first (the hot code, the longest to compile), each module on its own
+        # thread as soon as it is built; then the exact point functions where they are called
+        # (export_all, points). A guarded batch falls back to them for points outside its
+        # cube: with LAZY_EXACT they are built after this returns, on a background thread
+        # (run() waits for them where a point is outside; the batch itself waits too)
+        ents = entries(fields, guard)
+        wanted = export_all or points
+        lazy = LAZY_EXACT and not wanted
+        units = [(len((e.fast or e).ssa.instrs), e) for e in ents]
+        for group in _partition(units, parts):
+            submit(lambda m, group=group: [emit_into(m, e, precision, lanes, point=False, batch=True, grid=False,
+                                                     x86=x86, indirect=lazy, splat=True) for e in group],
+                   HOT, "batch")
+        guarded = [e for e in ents if e.fast is not None]
+        if wanted or (guarded and not lazy):
+            submit(lambda m: [emit_into(m, e, precision, lanes, point=True, batch=False, grid=export_all)
+                              for e in (ents if wanted else guarded)], HOT if wanted else COLD, "points")
+        self.ir_text = "\n".join(texts)
+        t1 = time.perf_counter()
+        objs = comp.wait()
+        t2 = time.perf_counter()
+        self.engine = _link(objs)
+        self.timings = {"python": t1 - t0, "wait": t2 - t1, "link": time.perf_counter() - t2,
+                        "modules": comp.timings}
+        self.radius = {e.fn: e.fast.radius for e in guarded}
+        self._exact = None
+        if guarded and lazy:
+            self._start_exact(guarded, precision, lanes)
         real = ctypes.c_float if precision == "float32" else ctypes.c_double
         ptr = ctypes.POINTER(real)
         proto = ctypes.CFUNCTYPE(None, ptr, ptr, ctypes.c_int64)
         self._ptr = ptr
         self.fns, self.ncomp = {}, {}
-        for f in fields:
-            for fn, comps in entry_names(f):
-                addr = self.engine.get_function_address(f"{fn}_batch")
-                self.fns[fn] = proto(addr)
-                self.ncomp[fn] = len(comps)
+        for e in ents:
+            addr = self.engine.get_function_address(f"{e.fn}_batch")
+            if not addr:
+                raise InternalError(f"the LLVM backend did not link {e.fn}_batch")
+            self.fns[e.fn] = proto(addr)
+            self.ncomp[e.fn] = len(e.ssa.outputs)
+
+    def _start_exact(self, guarded, precision, lanes) -> None:
+        """Build, compile and load the guarded entries' exact point functions on a thread, then
+        point each batch's EXACT_POINTER at its function."""
+        state = {"error": None, "engine": None, "timings": {}}
+
+        def job():
+            try:
+                text = _build_text(lambda m: [emit_into(m, e, precision, lanes, point=True, batch=False,
+                                                         grid=False) for e in guarded])
+                engine = _link([compile_text(text, COLD, state["timings"])])
+                for e in guarded:
+                    addr = engine.get_function_address(e.fn)
+                    slot = self.engine.get_global_value_address(EXACT_POINTER.format(fn=e.fn))
+                    if not addr or not slot:
+                        raise InternalError(f"the LLVM backend did not link the exact {e.fn}")
+                    state["engine"] = engine        # before the address: the code must outlive it
+                    ctypes.c_uint64.from_address(slot).value = addr
+            except BaseException as exc:            # raised by wait_exact()
+                state["error"] = exc
+            finally:
+                _pending.discard(threading.current_thread())
+
+        t = threading.Thread(target=job, name="vdsl-llvm-exact", daemon=True)
+        self._exact = (t, state)
+        _pending.add(t)
+        t.start()
+
+    def wait_exact(self) -> None:
+        """Wait until the exact point functions of guarded batches are loaded (their callers
+        outside the cube wait for them anyway); raise what their compile raised."""
+        if self._exact is None:
+            return
+        t, state = self._exact
+        t.join()
+        if state["error"] is not None:
+            raise state["error"]
+        self.timings["exact"] = state["timings"]
 
     def run(self, fn: str, points) -> np.ndarray:
         pts = self._points(points)
+        if self._exact is not None and self._exact[0].is_alive() and fn in self.radius:
+            with np.errstate(invalid="ignore"):
+                if not np.all(np.abs(pts) <= self.radius[fn]):
+                    self.wait_exact()
         k = self.ncomp[fn]
         out = np.empty((len(pts), k), dtype=DTYPE[self.precision])
         size = np.dtype(DTYPE[self.precision]).itemsize

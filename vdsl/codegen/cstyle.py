@@ -28,12 +28,13 @@ from __future__ import annotations
 
 import math
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Callable
 
 from vdsl.ir import gridref as G
+from vdsl.ir.guards import Bounds, unguard
 from vdsl.ir.primitives import C_HELPERS, PRIMITIVES
-from vdsl.codegen.ssa import SSA
+from vdsl.codegen.ssa import SSA, linearise
 from vdsl.codegen.text import c_comment
 
 _MATH = re.compile(r"\$([a-z][a-z0-9]*)")  # $sqrt, $atan2
@@ -76,6 +77,10 @@ class Dialect:
     grid_params: str | None = None
     grid_args: str | None = None
     grid_header: Callable[[], str] | None = None
+    # where ir/guards.py frees min/max guards: the point function <fn><suffix> as a range test
+    # ({radius}) choosing the unguarded body <fn>_vfast or, per lane, the scalar <fn>_eval;
+    # None: the dialect keeps every guard (OpenCL: its kernels have no scalar body at hand)
+    ranged: str | None = None
 
 
 # libm's fmin/fmax are calls unless -ffast-math; these keep fmin's NaN rule (a NaN argument
@@ -89,8 +94,16 @@ def _c_math(fn: str, precision: str) -> str:
     return fn + "f" if precision == "float32" else fn
 
 
+# PoCL's kernel library (3.0, LLVM 14) calls floor, fabs, sqrt, fmin and fmax out of line, and
+# every call spills the live registers (examples/default.vol's density: 15 floors per sample).
+# _CL_PRELUDE spells them inline, with the library's bits (tests/runtime/test_opencl_dsm.py);
+# pow in float32 is _CL_POWF's (below). The vector dialect (OPENCL_SIMD) keeps the library's.
+_CL_OWN = {"floor": "vdsl_cl_floor", "fabs": "vdsl_cl_fabs", "sqrt": "vdsl_cl_sqrt",
+           "fmin": "vdsl_cl_fmin", "fmax": "vdsl_cl_fmax", "pow": "vdsl_cl_pow"}
+
+
 def _cl_math(fn: str, precision: str) -> str:
-    return fn
+    return _CL_OWN.get(fn, fn)
 
 
 _C_PRELUDE = """#include <math.h>
@@ -162,6 +175,75 @@ typedef uint uint32_t;
 typedef int int32_t;
 typedef long int64_t;
 #endif
+#ifndef VDSL_CL_OWN_MATH
+#define VDSL_CL_OWN_MATH
+/* _CL_OWN: inline where the compiler is clang (PoCL, most others): the instruction, not the
+   library's out-of-line call; fmin/fmax by the library's rule (a NaN argument yields the
+   other, ties the second).  -DVDSL_CL_LIBRARY_MATH: the library's (benchmarks compare) */
+#if defined(__clang__) && !defined(VDSL_CL_LIBRARY_MATH)
+VDSL_FIELD_INLINE vdsl_real vdsl_cl_floor(vdsl_real a) {{ return __builtin_floor{f}(a); }}
+VDSL_FIELD_INLINE vdsl_real vdsl_cl_fabs(vdsl_real a) {{ return __builtin_fabs{f}(a); }}
+VDSL_FIELD_INLINE vdsl_real vdsl_cl_sqrt(vdsl_real a) {{ return __builtin_sqrt{f}(a); }}
+VDSL_FIELD_INLINE vdsl_real vdsl_cl_fmin(vdsl_real a, vdsl_real b) {{ return ((a < b) | (b != b)) ? a : b; }}
+VDSL_FIELD_INLINE vdsl_real vdsl_cl_fmax(vdsl_real a, vdsl_real b) {{ return ((a > b) | (b != b)) ? a : b; }}
+{pow}#else
+#define vdsl_cl_floor floor
+#define vdsl_cl_fabs fabs
+#define vdsl_cl_sqrt sqrt
+#define vdsl_cl_fmin fmin
+#define vdsl_cl_fmax fmax
+#define vdsl_cl_pow pow
+#endif
+#endif
+"""
+
+# pow in float32: PoCL's is an out-of-line call of ~250 ns on a Zen core (extended-precision log
+# and exp), 8x the rest of a sample of examples/default.vol's density (|n|^0.7). This one, |x|^y
+# = 2^(y log2|x|) in double, rounds once at the end: relative error < 2^-43 before that
+# rounding, so at most 0.5 + 2^-19 ulp, the correctly rounded result except within 2^-19 ulp of
+# a halfway point (PoCL's is 1 ulp off on 8% of inputs, glibc's powf on 0.08%). Special cases as
+# C99 F.9.4.4. tests/runtime/test_opencl_dsm.py checks it against numpy's float64 pow rounded to
+# float32 (equal on every input drawn) and every pair of special values.
+_CL_POWF = """#if defined(cl_khr_fp64)
+#pragma OPENCL EXTENSION cl_khr_fp64 : enable
+VDSL_FIELD_INLINE float vdsl_cl_pow(float x, float y) {
+  const float ax = __builtin_fabsf(x), ay = __builtin_fabsf(y);
+  const int yint = ay < INFINITY && y == __builtin_rintf(y);
+  const int yodd = yint && ay < 16777216.0f && ((int)y & 1);
+  if (!(ax > 0.0f && ax < INFINITY && ay < INFINITY)) {   /* C99 F.9.4.4, in this order */
+    if (y == 0.0f || x == 1.0f) return 1.0f;
+    if (x != x || y != y) return x + y;
+    if (ay == INFINITY) return ax == 1.0f ? 1.0f : ((ax < 1.0f) == (y < 0.0f) ? INFINITY : 0.0f);
+    const float r = (ax == 0.0f) == (y < 0.0f) ? INFINITY : 0.0f;
+    return yodd ? __builtin_copysignf(r, x) : r;
+  }
+  if (x < 0.0f && !yint) return NAN;
+  /* log2 |x| = k + log(m) / ln 2, m in (sqrt(1/2), sqrt(2)]: log m = 2 atanh(s), s = (m-1)/(m+1) */
+  const ulong ix = as_ulong((double)ax);
+  int k = (int)(ix >> 52) - 1023;
+  double m = as_double((ix & 0x000FFFFFFFFFFFFFUL) | 0x3FF0000000000000UL);
+  if (m > 1.4142135623730951) { m *= 0.5; k += 1; }
+  const double s = (m - 1.0) / (m + 1.0), s2 = s * s;
+  double q = 1.0 / 23.0;
+  q = q * s2 + 1.0 / 21.0; q = q * s2 + 1.0 / 19.0; q = q * s2 + 1.0 / 17.0;
+  q = q * s2 + 1.0 / 15.0; q = q * s2 + 1.0 / 13.0; q = q * s2 + 1.0 / 11.0;
+  q = q * s2 + 1.0 / 9.0; q = q * s2 + 1.0 / 7.0; q = q * s2 + 1.0 / 5.0;
+  q = q * s2 + 1.0 / 3.0; q = q * s2 + 1.0;
+  double z = (double)y * ((double)k + (2.0 * s * q) * 1.4426950408889634);
+  z = z < -200.0 ? -200.0 : (z > 200.0 ? 200.0 : z);     /* past float's range either way */
+  /* 2^z = 2^n e^u, u = (z - n) ln 2 in [-0.35, 0.35]: Taylor to u^14 */
+  const double n = __builtin_rint(z), u = (z - n) * 0.6931471805599453;
+  double p = 1.0 / 87178291200.0;
+  p = p * u + 1.0 / 6227020800.0; p = p * u + 1.0 / 479001600.0; p = p * u + 1.0 / 39916800.0;
+  p = p * u + 1.0 / 3628800.0; p = p * u + 1.0 / 362880.0; p = p * u + 1.0 / 40320.0;
+  p = p * u + 1.0 / 5040.0; p = p * u + 1.0 / 720.0; p = p * u + 1.0 / 120.0;
+  p = p * u + 1.0 / 24.0; p = p * u + 1.0 / 6.0; p = p * u + 0.5; p = p * u + 1.0; p = p * u + 1.0;
+  const float r = (float)(p * as_double((ulong)((long)n + 1023) << 52));
+  return x < 0.0f && yodd ? -r : r;
+}
+#else
+#define vdsl_cl_pow pow
+#endif
 """
 
 _REAL = {"float32": "float", "float64": "double"}
@@ -227,11 +309,17 @@ VDSL_INLINE vdsl_vreal vdsl_vfabs(vdsl_vreal a) {
 #endif
 #endif
 #endif
+/* min_ordered/max_ordered (b proved not NaN, ir/guards.py): the bare instruction, which is
+   fmin/fmax wherever b is not NaN; two instructions fewer per min/max than the NaN rule */
 #ifdef VDSL_VMIN_
+VDSL_INLINE vdsl_vreal vdsl_vmin_ordered(vdsl_vreal a, vdsl_vreal b) { return VDSL_VMIN_(a, b); }
+VDSL_INLINE vdsl_vreal vdsl_vmax_ordered(vdsl_vreal a, vdsl_vreal b) { return VDSL_VMAX_(a, b); }
 VDSL_INLINE vdsl_vreal vdsl_vfmin(vdsl_vreal a, vdsl_vreal b) { return vdsl_vselect(VDSL_VMIN_(a, b), a, b != b); }
 VDSL_INLINE vdsl_vreal vdsl_vfmax(vdsl_vreal a, vdsl_vreal b) { return vdsl_vselect(VDSL_VMAX_(a, b), a, b != b); }
 VDSL_INLINE vdsl_vreal vdsl_vsqrt(vdsl_vreal a) { return VDSL_VSQRT_(a); }
 #else
+VDSL_INLINE vdsl_vreal vdsl_vmin_ordered(vdsl_vreal a, vdsl_vreal b) { return vdsl_vselect(b, a, a < b); }
+VDSL_INLINE vdsl_vreal vdsl_vmax_ordered(vdsl_vreal a, vdsl_vreal b) { return vdsl_vselect(b, a, a > b); }
 VDSL_INLINE vdsl_vreal vdsl_vfmin(vdsl_vreal a, vdsl_vreal b) { return vdsl_vselect(b, a, (a < b) | (b != b)); }
 VDSL_INLINE vdsl_vreal vdsl_vfmax(vdsl_vreal a, vdsl_vreal b) { return vdsl_vselect(b, a, (a > b) | (b != b)); }
 #define VDSL_LANE_LOOP_SQRT
@@ -312,6 +400,23 @@ C_SIMD = Dialect(
     guard="VDSL_LANES > 1",
     inline=False,
     split=SPLIT_OPS,
+    ranged="""VDSL_VFIELD_INLINE void {fn}_veval(vdsl_vreal x, vdsl_vreal y, vdsl_vreal z, vdsl_vreal *out) {{
+  /* every lane inside the cube |x|, |y|, |z| <= {radius} (NaN fails): the unguarded body */
+  const vdsl_vreal r = vdsl_vk({radius});
+  const vdsl_vmask in = (vdsl_vfabs(x) <= r) & (vdsl_vfabs(y) <= r) & (vdsl_vfabs(z) <= r);
+  int all = 1;
+  for (int j = 0; j < VDSL_LANES; ++j) all &= in[j] != 0;
+  if (all) {{
+    {fn}_vfast(x, y, z, out);
+    return;
+  }}
+  for (int j = 0; j < VDSL_LANES; ++j) {{
+    vdsl_real s[{k}];
+    {fn}_eval(x[j], y[j], z[j], s);
+    for (int c = 0; c < {k}; ++c) out[c][j] = s[c];
+  }}
+}}
+""",
 )
 
 C = Dialect(
@@ -374,6 +479,8 @@ typedef uint{w} vdsl_vuint;
 #define vdsl_vtest(m) select((vdsl_vreal)0, (vdsl_vreal)1, m)
 VDSL_FIELD_INLINE vdsl_vreal vdsl_vfmin(vdsl_vreal a, vdsl_vreal b) {{ return ((a < b) | (b != b)) ? a : b; }}
 VDSL_FIELD_INLINE vdsl_vreal vdsl_vfmax(vdsl_vreal a, vdsl_vreal b) {{ return ((a > b) | (b != b)) ? a : b; }}
+#define vdsl_vmin_ordered vdsl_vfmin   /* OpenCL fields are not unguarded (ir/guards.py): exact */
+#define vdsl_vmax_ordered vdsl_vfmax
 VDSL_FIELD_INLINE vdsl_vreal vdsl_vfabs(vdsl_vreal a) {{ return as_{real}{w}(as_{bits}{w}(a) & {mask}); }}
 #if defined(__AVX512F__) && {w} * {size} == 64
 #define vdsl_vsqrt(a) {avx512_sqrt}((a), 4)
@@ -424,7 +531,8 @@ void {fn}_batch_simd(__global const vdsl_real *xyz, __global vdsl_real *out, con
 OPENCL = Dialect(
     name="opencl",
     prelude=lambda p: _CL_PRELUDE.format(
-        real=_REAL[p], ext="#pragma OPENCL EXTENSION cl_khr_fp64 : enable\n" if p == "float64" else ""),
+        real=_REAL[p], ext="#pragma OPENCL EXTENSION cl_khr_fp64 : enable\n" if p == "float64" else "",
+        f="f" if p == "float32" else "", pow=_CL_POWF if p == "float32" else "#define vdsl_cl_pow pow\n"),
     math=_cl_math,
     point_qualifier="VDSL_FIELD_INLINE",
     public="""VDSL_INLINE void {fn}(vdsl_real x, vdsl_real y, vdsl_real z, vdsl_real *out{gparams}) {{
@@ -649,9 +757,45 @@ def render_point(fn: str, ssa: SSA, dialect: Dialect, precision: str, comment: s
     text = render_one_point(fn, ssa, dialect, precision, comment, grids)
     v = dialect.vector
     if vector and v is not None and v.guard and vectorisable(ssa, v):
-        text += (f"#if {v.guard}\n" + render_one_point(fn, ssa, v, precision, comment, grids)
-                 + "#endif\n")
+        text += (f"#if {v.guard}\n" + render_vector_point(fn, ssa, v, precision, comment, grids,
+                                                            unguarded_body(ssa, v)) + "#endif\n")
     return text
+
+
+def unguarded_body(ssa: SSA, dialect: Dialect, bounds: Bounds | None = None):
+    """For a dialect with a `ranged` point function: (the SSA as ir/guards.py relabels it, the
+    radius of the cube it holds in, or None where it holds everywhere), or None where the pass
+    changes nothing (or the dialect keeps every guard). `bounds`: one per compile."""
+    if dialect.ranged is None:
+        return None
+    u = unguard(ssa.outputs, bounds)
+    if u.radius is None and all(a is b for a, b in zip(u.roots, ssa.outputs)):
+        return None
+    return linearise(list(u.roots)), u.radius
+
+
+def fast_suffixes(fast, dialect: Dialect) -> set[str]:
+    """The symbols <fn><suffix> the unguarded body of render_vector_point defines."""
+    if fast is None or fast[1] is None:
+        return set()
+    return {"_vfast"} | part_suffixes(fast[0], replace(dialect, suffix="_vfast"))
+
+
+def render_vector_point(fn: str, ssa: SSA, dialect: Dialect, precision: str, comment: str = "",
+                        grids: bool = False, fast=None) -> str:
+    """The SIMD point function <fn><suffix>: the SSA's body, or with `fast` (unguarded_body's
+    result) the unguarded body <fn>_vfast and the dialect's range test in front of it, which
+    hands vectors with a lane outside the cube to the scalar <fn>_eval (the caller renders
+    it) lane by lane: the values are the guarded body's everywhere. (A relabelled body valid
+    everywhere, radius None, is rendered as it is.)"""
+    if fast is None:
+        return render_one_point(fn, ssa, dialect, precision, comment, grids)
+    body, radius = fast
+    if radius is None:
+        return render_one_point(fn, body, dialect, precision, comment, grids)
+    return (render_one_point(fn, body, replace(dialect, suffix="_vfast"), precision,
+                             f"{comment}, min/max unguarded inside the cube of {radius:g}", grids)
+            + dialect.ranged.format(fn=fn, k=len(ssa.outputs), radius=literal(radius, precision)))
 
 
 def render_one_point(fn: str, ssa: SSA, dialect: Dialect, precision: str, comment: str = "",

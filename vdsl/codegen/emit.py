@@ -15,9 +15,11 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
+from vdsl.ir.guards import Bounds
 from vdsl.ir.node import Node
-from vdsl.codegen.cstyle import (DIALECTS, Dialect, grid_ids, helpers_for, part_suffixes,
-                                 render_entries, render_one_point, vectorisable)
+from vdsl.codegen.cstyle import (DIALECTS, Dialect, fast_suffixes, grid_ids, helpers_for,
+                                 part_suffixes, render_entries, render_one_point,
+                                 render_vector_point, unguarded_body, vectorisable)
 from vdsl.codegen.ssa import SSA, linearise
 from vdsl.codegen.text import SymbolError, c_comment, identifiers, symbol
 
@@ -88,21 +90,31 @@ def emit_source(fields: list[FieldIR], target: str, precision: str = "float32",
         v = d.vector
         parts += [v.prelude(precision), helpers_for([s for fn, _, s in entries if fn in simd], v)]
     owners = [f.name for f in fields for _ in entry_names(f)]   # in the order of `entries`
+    # C's vector bodies without the min/max guards ir/guards.py frees (one Bounds per compile:
+    # a gradient repeats its value's nodes)
+    bounds = Bounds()
+    fast = {fn: unguarded_body(ssa, d.vector, bounds) for fn, _, ssa in entries
+            if fn in simd and d.vector.guard}
     check_symbols([(field, fn, _suffixes(d) | part_suffixes(ssa, d)
-                    | (_suffixes(d.vector) | part_suffixes(ssa, d.vector) if fn in simd else set()))
+                    | (_suffixes(d.vector) | part_suffixes(ssa, d.vector) if fn in simd else set())
+                    | fast_suffixes(fast.get(fn), d.vector))
                    for field, (fn, _, ssa) in zip(owners, entries)], identifiers("".join(parts)), target)
     for fn, what, ssa in entries:
         comment = f"{what}, {ssa.ops_count} operations"
         k = len(ssa.outputs)
         if fn in simd and d.vector.guard:
-            # C: one of the two bodies and its batch entry, as the preprocessor chooses
+            # C: one of the two bodies and its batch entry, as the preprocessor chooses; an
+            # unguarded vector body falls back on the scalar one, which is then always built
             v = d.vector
-            parts += [f"#if {v.guard}",
-                      render_one_point(fn, ssa, v, precision, comment=f"{comment}, VDSL_LANES points at a time"),
-                      render_entries(fn, k, v, ssa, precision, parts=("batch",)), "#else",
-                      render_one_point(fn, ssa, d, precision, comment=comment, grids=True),
-                      render_entries(fn, k, d, ssa, precision, parts=("batch",)), "#endif",
-                      render_entries(fn, k, d, ssa, precision, parts=("public", "grid"))]
+            scalar = render_one_point(fn, ssa, d, precision, comment=comment, grids=True)
+            vector = render_vector_point(fn, ssa, v, precision, f"{comment}, VDSL_LANES points at a time",
+                                         fast=fast[fn])
+            ranged = fast[fn] is not None and fast[fn][1] is not None
+            parts += ([scalar] if ranged else []) + [
+                f"#if {v.guard}", vector, render_entries(fn, k, v, ssa, precision, parts=("batch",)),
+                "#else", *([] if ranged else [scalar]),
+                render_entries(fn, k, d, ssa, precision, parts=("batch",)), "#endif",
+                render_entries(fn, k, d, ssa, precision, parts=("public", "grid"))]
             continue
         parts.append(render_one_point(fn, ssa, d, precision, comment=comment, grids=True))
         parts.append(render_entries(fn, k, d, ssa, precision))

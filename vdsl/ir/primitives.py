@@ -259,6 +259,23 @@ def _atan2_vjp(n, g):
     return B.mul(w, xs), B.neg(B.mul(w, ys))
 
 
+def _vjp_min(n, g):
+    # ties (a == b) send the derivative to the first argument
+    return (B.select(B.ge(n.args[1], n.args[0]), g, 0.0), B.select(B.ge(n.args[1], n.args[0]), 0.0, g))
+
+
+def _vjp_max(n, g):
+    return (B.select(B.ge(n.args[0], n.args[1]), g, 0.0), B.select(B.ge(n.args[0], n.args[1]), 0.0, g))
+
+
+def _iv_min(a, b, attr=None):
+    return np.fmin(a[0], b[0]), np.fmin(a[1], b[1])
+
+
+def _iv_max(a, b, attr=None):
+    return np.fmax(a[0], b[0]), np.fmax(a[1], b[1])
+
+
 def _intr(name):
     return lambda cg, args, attr: cg.intrinsic(name, args)
 
@@ -345,17 +362,18 @@ PRIMITIVES: dict[str, Primitive] = {p.name: p for p in [
        form=_form("f", doc="absolute value of f", seed="1.3"), tape=VM),
     _p("floor", 1, "scalar -> scalar", _np(np.floor),
        lambda n, g: (None,), _iv_mono(np.floor), "$floor({0})", _intr("llvm.floor")),
-    _p("min", 2, "scalar, scalar -> scalar", _np(np.fmin),
-       # ties (a == b) send the derivative to the first argument
-       lambda n, g: (B.select(B.ge(n.args[1], n.args[0]), g, 0.0),
-                     B.select(B.ge(n.args[1], n.args[0]), 0.0, g)),
-       lambda a, b, attr=None: (np.fmin(a[0], b[0]), np.fmin(a[1], b[1])),
+    _p("min", 2, "scalar, scalar -> scalar", _np(np.fmin), _vjp_min, _iv_min,
        "$fmin({0}, {1})", _intr("llvm.minnum"), tape=VM),
-    _p("max", 2, "scalar, scalar -> scalar", _np(np.fmax),
-       lambda n, g: (B.select(B.ge(n.args[0], n.args[1]), g, 0.0),
-                     B.select(B.ge(n.args[0], n.args[1]), 0.0, g)),
-       lambda a, b, attr=None: (np.fmax(a[0], b[0]), np.fmax(a[1], b[1])),
+    _p("max", 2, "scalar, scalar -> scalar", _np(np.fmax), _vjp_max, _iv_max,
        "$fmax({0}, {1})", _intr("llvm.maxnum"), tape=VM),
+    # min/max whose second argument ir/guards.py proved never NaN over a cube of inputs: the
+    # same function (every scalar slot is min's/max's); the vector spelling is the bare
+    # minps/maxps (`a < b ? a : b`), which is fmin exactly when b is not NaN, and the C
+    # renderer calls it only for vectors whose points all lie in the proved cube
+    _p("min_ordered", 2, "scalar, scalar -> scalar (b never NaN)", _np(np.fmin), _vjp_min, _iv_min,
+       "$fmin({0}, {1})", _intr("llvm.minnum"), "vdsl_vmin_ordered({0}, {1})"),
+    _p("max_ordered", 2, "scalar, scalar -> scalar (b never NaN)", _np(np.fmax), _vjp_max, _iv_max,
+       "$fmax({0}, {1})", _intr("llvm.maxnum"), "vdsl_vmax_ordered({0}, {1})"),
     _p("gt", 2, "scalar, scalar -> scalar (1 or 0)",
        lambda a, b, attr=None: (a > b).astype(np.float64),
        lambda n, g: (None, None), _iv_cmp(True), "((vdsl_real)({0} > {1}))", _cmp(">"),
@@ -468,4 +486,4 @@ def primitive(op: str) -> Primitive:
 # may fold x*0 -> 0 and x-x -> 0 only when x is built from these alone, so a rewrite never
 # hides a NaN or an Inf that the unsimplified expression would produce.
 TOTAL_OPS = frozenset({"const", "var", "add", "sub", "mul", "neg", "sin", "cos", "tanh", "atan2", "abs",
-                       "floor", "assume", "min", "max", "gt", "ge", "select", "hashgrad"})
+                       "floor", "assume", "min", "max", "min_ordered", "max_ordered", "gt", "ge", "select", "hashgrad"})

@@ -280,8 +280,10 @@ class CLScene(_Scene):
     """A scene compiled with the OpenCL marcher."""
     backend = "opencl"
 
-    def __init__(self, prelude: str, context=None, options: Sequence[str] = ()):
+    def __init__(self, prelude: str, context=None, options: Sequence[str] = (),
+                 dsm_batched: bool = True):
         import pyopencl as cl
+        self.dsm_batched = bool(dsm_batched)
         self.ctx = context or get_cl_context()
         self.queue = cl.CommandQueue(self.ctx)
         self.source = opencl_source(prelude)
@@ -302,14 +304,22 @@ class CLScene(_Scene):
             raise InternalError(f"vdsl_render_params layout mismatch: OpenCL {out[0]} bytes, "
                                 f"host {ctypes.sizeof(RenderParams)}")
         self._render_k = self.program.vdsl_render_kernel
-        self._advance_k = self.program.vdsl_dsm_advance_kernel
+        # _advance_k takes the running integrals through one plane: the batched build's sum
+        # kernel (after its list and density kernels) or the scalar advance kernel
+        self._advance_k = (self.program.vdsl_dsm_sum_kernel if self.dsm_batched
+                           else self.program.vdsl_dsm_advance_kernel)
         self._resample_k = self.program.vdsl_dsm_resample_kernel
+        self._list_k = self.program.vdsl_dsm_list_kernel
+        self._density_k = self.program.vdsl_dsm_density_kernel
         wg, dev = cl.kernel_work_group_info.WORK_GROUP_SIZE, self.queue.device
         limit = {k: k.get_work_group_info(wg, dev)
-                 for k in (self._render_k, self._advance_k, self._resample_k)}
+                 for k in (self._render_k, self._advance_k, self._resample_k, self._list_k,
+                           self._density_k)}
         self.RENDER_LOCAL = self._fit(self.RENDER_LOCAL, limit[self._render_k])
         self.DSM_LOCAL = self._fit(self.DSM_LOCAL, min(limit[self._advance_k],
-                                                       limit[self._resample_k]))
+                                                       limit[self._resample_k],
+                                                       limit[self._list_k]))
+        self.DENSITY_LOCAL = min(self.DENSITY_LOCAL, limit[self._density_k])
         self.dsm_lights_compiled = int(out[1])
         self._build_kernels(d_zero, dsm=self.dsm_lights_compiled > 0)
 
@@ -321,6 +331,13 @@ class CLScene(_Scene):
     # at once): one build per kernel and program (docs/performance.md, "OpenCL deep shadow
     # maps"). 64 items, 16 along x, suit PoCL (it runs a group's items as one loop) and GPUs.
     RENDER_LOCAL = DSM_LOCAL = (16, 4)
+    # dsm_batched (the constructor's): the DSM build lists each plane's samples and evaluates
+    # their densities in a kernel of their own, vectorised across work-items (kernels/march.cl,
+    # "batched DSM build"); False: one scalar advance kernel per plane, the reference the tests
+    # compare it with bit for bit
+    DENSITY_LOCAL = 64          # the batched build's density kernel (1D)
+    DSM_CAP = 32                # pieces listed per ray and plane at most (march.cl VDSL_DSM_CAP)
+    DSM_SLOTS = 1 << 21         # list slots at most (~36 bytes each)
 
     @staticmethod
     def _fit(local: tuple[int, int], limit: int) -> tuple[int, int]:
@@ -353,9 +370,96 @@ class CLScene(_Scene):
             face = np.zeros(ctypes.sizeof(DSMFace), np.uint8)
             d_face = cl.Buffer(self.ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=face)
             loc = self.DSM_LOCAL
-            self._advance_k(self.queue, loc, loc, d_zero, d_w, d_face, z, z, d_w, d_w)
+            if self.dsm_batched:
+                self._list_k(self.queue, loc, loc, d_zero, d_w, d_face, z, z, z, d_w, d_w, d_w,
+                             d_w, d_w, z, d_w, d_w, d_w, d_w)
+                self._advance_k(self.queue, loc, loc, d_zero, d_face, z, *([d_w] * 6), z,
+                                *([d_w] * 5))
+                # one group on one zero sample: each item writes its own slot (3 x 8 bytes)
+                n = self.DENSITY_LOCAL
+                d_s = cl.Buffer(self.ctx, mf.READ_WRITE | mf.COPY_HOST_PTR,
+                                hostbuf=np.zeros(3 * n, np.float64))
+                self._density_k(self.queue, (n,), (n,), d_s, np.int32(1), np.int32(n), d_s,
+                                d_s, d_s)
+            else:
+                self._advance_k(self.queue, loc, loc, d_zero, d_w, d_face, z, z, d_w, d_w)
             self._resample_k(self.queue, loc, loc, d_zero, d_face, z, z, d_w, d_w)
         self.queue.finish()
+
+    def _dsm_face(self, params, l, fi, f, d_p, d_scene, d_faces, d_dsm, d_st):
+        """Face fi of light l, one advance kernel per plane (every work-item marches its ray's
+        piece, densities scalar)."""
+        import pyopencl as cl
+        mf = cl.mem_flags
+        # the running integrals of the face's rays, from the light (0) plane by plane
+        d_I = cl.Buffer(self.ctx, mf.READ_WRITE | mf.COPY_HOST_PTR,
+                        hostbuf=np.zeros(f.nu * f.nv, np.float32))
+        loc = self.DSM_LOCAL
+        rays = self._global(f.nu, f.nv, loc)
+        plane = self._global(params.dsm_dims[l][f.axis_b], params.dsm_dims[l][f.axis_c], loc)
+        for q in range(f.nplanes):
+            self._advance_k(self.queue, rays, loc, d_p, d_scene, d_faces, np.int32(fi),
+                            np.int32(q), d_I, d_st)
+            self._resample_k(self.queue, plane, loc, d_p, d_faces, np.int32(fi), np.int32(q),
+                             d_I, d_dsm)
+
+    def _dsm_face_cap(self, params, f) -> tuple[int, int]:
+        """(pieces listed per ray and plane, list slots) for face f: a plane's piece of a ray
+        is at most sqrt(3) voxels long, so ~sqrt(3) voxel / step lattice pieces plus its ends
+        and events; a ray with more lists the rest in further rounds of the plane. Bounded by
+        DSM_CAP and by DSM_SLOTS over the face's rays."""
+        h = float(params.shadow_step if params.shadow_step > 0 else params.step)
+        voxel = float(params.dsm_voxel[f.light])
+        per = int(np.ceil(voxel * 3 ** 0.5 / h)) + 4 if h > 0 else self.DSM_CAP
+        rays = f.nu * f.nv
+        cap = max(1, min(per, self.DSM_CAP, self.DSM_SLOTS // max(rays, 1)))
+        return cap, -(-rays * cap // self.DENSITY_LOCAL) * self.DENSITY_LOCAL   # whole groups
+
+    def _dsm_face_batched(self, params, l, fi, f, d_p, d_scene, d_faces, d_dsm, d_st):
+        """Face fi of light l, batched (kernels/march.cl, "batched DSM build"): per plane, the
+        list kernel (each ray's pieces into one sample list), the listed samples' densities in
+        one kernel whose work-items PoCL runs a vector lane each and the sum (advance) kernel,
+        in rounds while some ray has more than `cap` pieces; then the resample."""
+        import pyopencl as cl
+        mf = cl.mem_flags
+        rays_n = f.nu * f.nv
+        cap, slots = self._dsm_face_cap(params, f)
+        real = 8          # bytes of a list value: vdsl_real is float or double
+        zi = np.zeros(rays_n, np.int32)
+        d_I = cl.Buffer(self.ctx, mf.READ_WRITE | mf.COPY_HOST_PTR,
+                        hostbuf=np.zeros(rays_n, np.float32))
+        d_cnt, d_base, d_ovf, d_skip = (
+            cl.Buffer(self.ctx, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=zi) for _ in range(4))
+        d_part = cl.Buffer(self.ctx, mf.READ_WRITE, real * rays_n)
+        nvol = max(1, int(self.config.get("num_volumes", 1)))
+        d_xyz = cl.Buffer(self.ctx, mf.READ_WRITE, 3 * real * slots)
+        d_len = cl.Buffer(self.ctx, mf.READ_WRITE, real * slots)
+        d_raw = cl.Buffer(self.ctx, mf.READ_WRITE, real * slots * nvol)
+        d_mask = cl.Buffer(self.ctx, mf.READ_WRITE, 4 * slots)
+        count = np.zeros(2, np.int32)           # [slots taken, some ray has more pieces]
+        d_count = cl.Buffer(self.ctx, mf.READ_WRITE, count.nbytes)
+        loc, dl = self.DSM_LOCAL, self.DENSITY_LOCAL
+        rays = self._global(f.nu, f.nv, loc)
+        plane = self._global(params.dsm_dims[l][f.axis_b], params.dsm_dims[l][f.axis_c], loc)
+        zero = np.zeros(2, np.int32)
+        fi_, cap_, slots_ = np.int32(fi), np.int32(cap), np.int32(slots)
+        for q in range(f.nplanes):
+            more, rnd = True, 0
+            while more:             # one round, unless some ray has more than cap pieces
+                cl.enqueue_copy(self.queue, d_count, zero, is_blocking=False)
+                self._list_k(self.queue, rays, loc, d_p, d_scene, d_faces, fi_, np.int32(q),
+                             np.int32(rnd), d_I, d_cnt, d_base, d_ovf, d_skip, cap_, d_xyz,
+                             d_len, d_mask, d_count)
+                cl.enqueue_copy(self.queue, count, d_count)     # blocking: the density launch
+                n, more = int(count[0]), bool(count[1])
+                if n > 0:
+                    self._density_k(self.queue, (-(-n // dl) * dl,), (dl,), d_scene,
+                                    np.int32(n), slots_, d_xyz, d_mask, d_raw)
+                self._advance_k(self.queue, rays, loc, d_p, d_faces, fi_, d_I, d_part, d_cnt,
+                                d_base, d_ovf, d_skip, slots_, d_xyz, d_len, d_mask, d_raw, d_st)
+                rnd += 1
+            self.dsm_rounds += rnd
+            self._resample_k(self.queue, plane, loc, d_p, d_faces, fi_, np.int32(q), d_I, d_dsm)
 
     def _scene_buffer(self, scene_data):
         """The device copy of scene_data. The scene's own packed grids (`self.scene_data`, set
@@ -386,6 +490,7 @@ class CLScene(_Scene):
         st = np.zeros(CL_STATS_WORDS, dtype=np.int32)
         d_st = cl.Buffer(self.ctx, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=st)
         d_dsm = cl.Buffer(self.ctx, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=store)
+        self.dsm_rounds = 0     # batched build: list/density/sum rounds (= planes, or more)
         for l in dsm_lights(params) if ndsm else ():
             faces = dsm_faces(params, l)
             if not faces:
@@ -393,18 +498,8 @@ class CLScene(_Scene):
             fbytes = np.frombuffer(b"".join(bytes(f) for f in faces), dtype=np.uint8)
             d_faces = cl.Buffer(self.ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=fbytes)
             for fi, f in enumerate(faces):
-                # the running integrals of the face's rays, from the light (0) plane by plane
-                d_I = cl.Buffer(self.ctx, mf.READ_WRITE | mf.COPY_HOST_PTR,
-                                hostbuf=np.zeros(f.nu * f.nv, np.float32))
-                loc = self.DSM_LOCAL
-                rays = self._global(f.nu, f.nv, loc)
-                plane = self._global(params.dsm_dims[l][f.axis_b], params.dsm_dims[l][f.axis_c],
-                                     loc)
-                for q in range(f.nplanes):
-                    self._advance_k(self.queue, rays, loc, d_p, d_scene, d_faces, np.int32(fi),
-                                    np.int32(q), d_I, d_st)
-                    self._resample_k(self.queue, plane, loc, d_p, d_faces, np.int32(fi),
-                                     np.int32(q), d_I, d_dsm)
+                build = self._dsm_face_batched if self.dsm_batched else self._dsm_face
+                build(params, l, fi, f, d_p, d_scene, d_faces, d_dsm, d_st)
         self.queue.finish()
         if ndsm:
             dsm_stats(stats, params, store, nblocks)
@@ -432,8 +527,8 @@ class CLScene(_Scene):
 
 def compile_scene(prelude: str, backend: str = "c", origin=(0.0, 0.0, 0.0), **kw) -> _Scene:
     """Compile a scene prelude with the marcher: backend "c" (kw: name, threads) or
-    "opencl" (kw: context, options). `origin`: the scene frame the prelude's fields were
-    generated in (vdsl/scene/frame.py), given by whoever generated them."""
+    "opencl" (kw: context, options, dsm_batched). `origin`: the scene frame the prelude's
+    fields were generated in (vdsl/scene/frame.py), given by whoever generated them."""
     if backend == "c":
         scene = CScene(prelude, **kw)
     elif backend == "opencl":

@@ -16,7 +16,8 @@ from vdsl.scene.prelude import switches
 from vdsl.scene.effects import derive
 from vdsl.scene.skipping import hook_source as skip_hook_source, pack as pack_grids, scene_grids
 
-# samples per density call: the batch loop's vector width (8 float32 lanes on AVX2) x 2
+# samples per density call: the batch entry's vector width (8 float32 lanes on AVX2) x 2; a
+# call with fewer runs its last group padded (codegen/llvm.py)
 BATCH = 16
 _CALL = ("  VDSL_REAL p[3] = {{x, y, z}};\n"
          "  ((vdsl_llvm_fn)(uintptr_t)scene[3 * v + {slot}])(p, {out}, 1);\n")
@@ -79,6 +80,9 @@ def compile_llvm_scene(prog, precision: str, threads: int):
         words = np.concatenate([words, np.zeros(words.size % 2, np.float32)])
         table = np.concatenate([table, words.view(np.uint64)])
     scene = M.compile_scene(prelude(eff, precision, origin, offs), "c", origin=origin, threads=threads)
+    # the exact fallbacks of guarded batches compiled meanwhile (llvm_jit.LAZY_EXACT): the
+    # marcher may call them for any sample outside their cube, so the scene waits for them
+    lib.wait_exact()
     scene._llvm = lib            # keeps the machine code alive as long as the scene
     scene.scene_data = table
     return scene, eff

@@ -20,7 +20,7 @@ from vdsl.codegen.ssa import linearise
 from vdsl.codegen.text import c_comment
 from vdsl.ir import gridref
 from vdsl.runtime.abi import PHASE, SHADOW, TRANSMITTANCE
-from vdsl.scene import skipping
+from vdsl.scene import lipschitz, skipping
 from vdsl.scene.effects import Effects, derive
 from vdsl.scene.frame import frame_volumes
 
@@ -83,6 +83,27 @@ def _density_batch(vec, has_vector: list[bool]) -> str:
         "#endif"]) + "\n"
 
 
+def _lipschitz_source(lips, d, precision: str) -> str:
+    """The signed sub-expressions s of the volumes' Lipschitz skips (scene/lipschitz.py) as
+    point functions, compiled like the densities, and vdsl_scene_lipschitz (runtime_c/skip.h)
+    over them."""
+    out = ["#define VDSL_HAS_LIPSCHITZ 1"]
+    disp = ["VDSL_INLINE VDSL_REAL vdsl_scene_lipschitz(VDSL_SCENE_DATA_T scene, int v, "
+            "VDSL_REAL x, VDSL_REAL y, VDSL_REAL z) {", "  vdsl_real r[1];", "  (void)scene;"]
+    for v, lp in enumerate(lips):
+        if lp is None:
+            continue
+        fn = f"vdsl_vol{v}_lip"
+        out.append(render_point(fn, linearise([lp.node]), d, precision,
+                                comment=f"{fn}: density {v} is 0 where s {'>=' if lp.sign > 0 else '<='} "
+                                        f"{lp.t!r}; s is {lp.L!r}-Lipschitz",
+                                grids=True, vector=False))
+        neg = "-" if lp.sign < 0 else ""
+        disp.append(f"  if (v == {v}) {{ {fn}_eval(x, y, z, r); return {neg}r[0]; }}")
+    disp += ["  return 0;", "}"]
+    return "\n".join(out + ["\n".join(disp)])
+
+
 def _dispatch(fn: str, calls: list[tuple[str, str, list[str]]], returns_scalar: bool) -> str:
     """calls: per volume, (point function, its grid arguments, the declarations they need)."""
     sig = ("VDSL_INLINE VDSL_REAL vdsl_scene_density(VDSL_SCENE_DATA_T scene, int v, "
@@ -136,10 +157,12 @@ def _generate(program, target: str, precision: str, pack: bool):
                  "#define VDSL_SCENE_ORIGIN_Z %r" % tuple(float(c) for c in origin))
     parts += switches(eff, precision)
     grids = skipping.scene_grids(program, vols, origin) if pack else None
-    if grids is not None and any(g is not None for g in grids):
-        parts.append("#define VDSL_HAS_INTERVAL_HOOK 1")
-    else:
+    # Lipschitz skips (scene/lipschitz.py) inside the grids' runs, where they pay
+    lips = lipschitz.scene_skips(program, vols, origin, grids) if pack else None
+    if grids is not None and not any(g is not None for g in grids):
         grids = None
+    if grids is not None or lips is not None:
+        parts.append("#define VDSL_HAS_INTERVAL_HOOK 1")
     parts.append('#include "march.h"')
     entries = []
     for i, (dens, col, emi) in enumerate(vols):
@@ -185,11 +208,15 @@ def _generate(program, target: str, precision: str, pack: bool):
         parts.append(f"/* Scene data: {len(offsets)} grid(s) packed at these byte offsets (header, "
                      f"index, data): {offsets} */")
     data = gridref.cl_pack(gids) if pack and gids else None
-    if grids is not None:
-        # the skip grids after the stamped grids, at word offsets fixed here (runtime_c/skip.h)
-        base = 0 if data is None else data.size
-        woffs, words = skipping.pack(grids, base)
-        data = words if data is None else np.concatenate([data, words])
-        parts.append(f"/* Empty-space grids (scene/skipping.py) at scene-data words {woffs} */")
-        parts.append(skipping.hook_source(woffs))
+    if grids is not None or lips is not None:
+        woffs = [None] * n
+        if grids is not None:
+            # the skip grids after the stamped grids, at word offsets fixed here (runtime_c/skip.h)
+            base = 0 if data is None else data.size
+            woffs, words = skipping.pack(grids, base)
+            data = words if data is None else np.concatenate([data, words])
+            parts.append(f"/* Empty-space grids (scene/skipping.py) at scene-data words {woffs} */")
+        if lips is not None:
+            parts.append(_lipschitz_source(lips, d, precision))
+        parts.append(skipping.hook_source(woffs, lips))
     return "\n".join(parts) + "\n", eff, data

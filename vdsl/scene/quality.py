@@ -38,6 +38,8 @@ class Preset:
     doc: str = ""
     skip: bool = True           # empty-space skipping (scene/skipping.py): exact where it
     skip_cells: int = 32        # proves density 0, so on in every preset; cells per box axis
+    skip_lipschitz: bool = True  # the distance bound of an sdf ramp (scene/lipschitz.py): exact
+                                 # too, kept by its cost model only where it pays
 
     def describe(self) -> str:
         return (f"step x{self.step_scale:g}, transmittance {self.transmittance}, "
@@ -45,7 +47,8 @@ class Preset:
                 f"dsm voxel x{self.dsm_voxel_scale:g}"
                 + (f", {self.precision}" if self.precision else "")
                 + ("" if self.skip else ", no skipping")
-                + (f", skip cells {self.skip_cells}" if self.skip and self.skip_cells != 32 else ""))
+                + (f", skip cells {self.skip_cells}" if self.skip and self.skip_cells != 32 else "")
+                + (", no Lipschitz skip" if self.skip and not self.skip_lipschitz else ""))
 
 
 PRESETS: dict[str, Preset] = {
@@ -111,5 +114,5 @@ def apply_quality(prog, quality: str | Preset | None):
     new.checked = checked
     new.key = hashlib.sha256(f"{prog.key}|quality|{p!r}".encode()).hexdigest()[:16]
     new.quality = p.name
-    new.skip_options = SkipOptions(p.skip, p.skip_cells)
+    new.skip_options = SkipOptions(p.skip, p.skip_cells, p.skip_lipschitz)
     return new

@@ -10,22 +10,12 @@ grid travels in the scene-data buffer (runtime_c/skip.h gives the layout) and th
 `vdsl_scene_next_interval` walks it with a 3D-DDA, so the march jumps over runs of empty cells.
 
 Why the bounds here are not `evaluate.interval` itself: that proves the REAL-valued density
-<= 0 over the box. The marcher evaluates float32 code at float32 positions, so
-
-* each cell box is padded (PAD_CELLS of a cell plus PAD_ULPS ulps of the coordinates) so that
-  it holds every float sample position the DDA may attribute to the cell (its boundary
-  crossings are computed in float, a few ulps off);
-* every node's interval is widened by the float32 error of that operation (ULPS: per
-  primitive, twice the OpenCL full-profile bound, which also covers glibc and LLVM's libm),
-  never across 0 (round-to-nearest and faithful libm results keep the sign of the exact
-  value), so the widened root bounds the float32 value computed from float32 arguments that
-  lie in the widened argument intervals: by induction, the value the compiled field returns;
-* a cell counts as non-empty where any node's bound is infinite or beyond float32's range (an
-  inf could meet another and give NaN), or an operation may leave its domain (sqrt, log or
-  pow of a possibly negative argument), or a grid it samples holds NaN.
-`mul(a, a)` (every squared length) gets the square's interval [0, max a^2], tighter than the
-product rule and what keeps sqrt(x*x + y*y + z*z) off the NaN list. Perlin noise nodes are
-bounded from their argument's interval by the noise's structure (a centred form inside one
+<= 0 over the box. The marcher evaluates float32 code at float32 positions, so each cell box is
+padded (PAD_CELLS of a cell plus PAD_ULPS ulps of the coordinates) so that it holds every float
+sample position the DDA may attribute to the cell (its boundary crossings are computed in float,
+a few ulps off), and the bounds are ir/float32_bounds.py's: every node widened by its float32
+rounding, with a may-be-NaN flag (a cell counts as non-empty wherever the density may be NaN).
+Perlin noise nodes are bounded from their argument's interval by the noise's structure (a centred form inside one
 lattice cell, a gradient-agnostic table bound everywhere, plus the float32 error of the noise's
 own arithmetic) instead of their IR's natural bound (docs/marcher.md §3, "Noise bounds").
 
@@ -45,11 +35,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vdsl.ir import gridref
 from vdsl.ir import hashgrad as H
 from vdsl.ir.evaluate import evaluate
+from vdsl.ir.float32_bounds import (EPS32, EPS64, TINY32, ULPS, box_coords, natural,
+                                    natural_pass)
 from vdsl.ir.node import topo_order
-from vdsl.ir.primitives import PRIMITIVES
 
 DEFAULT_CELLS = 32          # cells along the longest axis of a volume's box
 MAX_CELLS = 256
@@ -63,32 +53,23 @@ MIN_CELLS = 8
 PAD_CELLS = 1.0 / 64.0      # cell padding, as a fraction of the cell (DDA and position rounding)
 PAD_ULPS = 64.0             # ... plus this many float32 ulps of the largest coordinate
 HEADER_WORDS = 16           # runtime_c/skip.h VDSL_SKIP_HEADER
-FLT_SAFE = 1.0e37           # a bound beyond this may overflow float32 to inf on the way
-_EPS32 = 2.0 ** -23         # ulp(x) <= 2^-23 |x| for normal float32 x
-_TINY32 = 2.0 ** -126       # absolute error of a subnormal result or one flushed to zero
-_EPS64 = 2.0 ** -52
-
-# float32 error of each operation, in ulps of the result: twice the OpenCL 1.2 full-profile
-# limits (add/sub/mul correctly rounded: 0.5; div 2.5; sqrt 3; exp, log 3; pow 16; sin, cos 4;
-# tan, tanh 5; atan2 6); exact operations are 0 (comparisons, select, min, max, abs, neg,
-# floor, assume, var). A constant is spelled as a float literal: half an ulp.
-ULPS = {"const": 1.0, "add": 1.0, "sub": 1.0, "mul": 1.0, "div": 5.0, "sqrt": 6.0,
-        "exp": 6.0, "log": 6.0, "pow": 32.0, "sin": 8.0, "cos": 8.0, "tan": 10.0,
-        "tanh": 10.0, "atan2": 12.0, "gridsample": 8.0, "gridgrad": 8.0, "hashgrad": 1.0}
-
-
-_EXACT_ON_INTEGERS = ("const", "add", "sub", "mul")
 
 
 @dataclass(frozen=True)
 class SkipOptions:
-    """enabled: build grids and the hook; cells: cells along the longest box axis."""
+    """enabled: build grids and the hook; cells: cells along the longest box axis;
+    lipschitz: also skip by the distance bound of an sdf the density ramps (scene/lipschitz.py),
+    where the compile-time cost model says it pays (True), never (False), or wherever a bound
+    is found ("force": for measuring the cost model)."""
     enabled: bool = True
     cells: int = DEFAULT_CELLS
+    lipschitz: bool | str = True
 
     def __post_init__(self):
         if not 1 <= int(self.cells) <= MAX_CELLS:
             raise ValueError(f"skip cells must be in 1..{MAX_CELLS}, got {self.cells}")
+        if self.lipschitz not in (True, False, "force"):
+            raise ValueError(f"skip lipschitz must be True, False or 'force', got {self.lipschitz!r}")
 
 
 def options(program) -> SkipOptions:
@@ -96,114 +77,18 @@ def options(program) -> SkipOptions:
     return getattr(program, "skip_options", None) or SkipOptions()
 
 
-def with_skipping(program, enabled: bool = True, cells: int = DEFAULT_CELLS):
-    """A new Program: `program` with skipping on/off and its grid resolution. Like
-    quality.apply_quality it shares the fields and gets its own cache key (the compiled-scene
-    cache is keyed by it), so `vdsl.render(with_skipping(prog, False))` renders without."""
-    opts = SkipOptions(bool(enabled), int(cells))
+def with_skipping(program, enabled: bool = True, cells: int = DEFAULT_CELLS,
+                  lipschitz: bool = True):
+    """A new Program: `program` with skipping on/off, its grid resolution and the Lipschitz
+    skip on/off. Like quality.apply_quality it shares the fields and gets its own cache key
+    (the compiled-scene cache is keyed by it), so `vdsl.render(with_skipping(prog, False))`
+    renders without."""
+    opts = SkipOptions(bool(enabled), int(cells), lipschitz if lipschitz == "force" else bool(lipschitz))
     new = object.__new__(type(program))
     new.__dict__.update(program.__dict__)
     new.skip_options = opts
     new.key = hashlib.sha256(f"{program.key}|skip|{opts!r}".encode()).hexdigest()[:16]
     return new
-
-
-# ------------------------------------------------------------------------------------------
-# float32-aware bounds
-# ------------------------------------------------------------------------------------------
-def _grid_has_nan(gid: int, memo: dict) -> bool:
-    if gid not in memo:
-        data = getattr(gridref.grid(gid), "data", None)
-        memo[gid] = bool(data is None or np.isnan(np.asarray(data)).any())
-    return memo[gid]
-
-
-def _hashgrad(args, attr):
-    """hashgrad over boxes: exact where the lattice point is one point (a Perlin cell inside
-    one lattice cell: floor(x) is one integer), else the rule's [-1, 1]."""
-    lo, hi = PRIMITIVES["hashgrad"].interval(*args, attr=attr)
-    one = np.ones_like(lo, bool)
-    for a in args:
-        one &= (a[0] == a[1]) & np.isfinite(a[0])
-    if np.any(one):
-        pts = [a[0][one] for a in args]
-        val = PRIMITIVES["hashgrad"].numpy(*pts, attr=attr)
-        lo, hi = lo.copy(), hi.copy()
-        lo[one] = val
-        hi[one] = val
-    return lo, hi
-
-
-def _widen(v, k, eps, tiny, exact_int):
-    """v widened by k ulps (eps: the unit roundoff's 2x, tiny: a subnormal's error), never
-    across 0 (round-to-nearest and faithful libm results keep the sign of the exact value)."""
-    mag = np.maximum(np.abs(v[0]), np.abs(v[1]))
-    e = k * (eps * mag + tiny)
-    if exact_int:
-        # integer operands (lattice coordinates) give an exact float32 integer
-        e = np.where((v[0] == v[1]) & (np.floor(v[0]) == v[0]) & (mag <= 2.0 ** 24), 0.0, e)
-    return (np.where(v[0] >= 0, np.maximum(v[0] - e, 0.0), v[0] - e),
-            np.where(v[1] <= 0, np.minimum(v[1] + e, 0.0), v[1] + e))
-
-
-def _natural(n, args, m, coords, eps, tiny, memo):
-    """(interval, may-be-NaN) of one node from its arguments' (widened) intervals, widened by
-    the node's own rounding: the rule of the docstring, shared by every pass."""
-    if n.op == "const":
-        v = (np.full(m, n.attr), np.full(m, n.attr))
-        bad = np.full(m, not math.isfinite(n.attr))
-    elif n.op == "var":
-        v = coords[n.attr]
-        bad = np.zeros(m, bool)
-    else:
-        vs = [a[0] for a in args]
-        bad = args[0][1]
-        for a in args[1:]:
-            bad = bad | a[1]
-        if n.op == "mul" and n.args[0] is n.args[1]:     # a square
-            alo, ahi = vs[0]
-            sq = np.maximum(alo * alo, ahi * ahi)
-            v = (np.where((alo <= 0) & (ahi >= 0), 0.0, np.minimum(alo * alo, ahi * ahi)), sq)
-        elif n.op == "hashgrad":
-            v = _hashgrad(vs, n.attr)
-        else:
-            v = PRIMITIVES[n.op].interval(*vs, attr=n.attr)
-        v = (np.where(np.isnan(v[0]), -np.inf, v[0]), np.where(np.isnan(v[1]), np.inf, v[1]))
-        if n.op in ("sqrt", "log", "pow"):
-            bad = bad | (vs[0][0] < 0)
-        elif n.op in ("gridsample", "gridgrad") and _grid_has_nan(n.attr[0], memo):
-            bad = np.ones(m, bool)
-    k = ULPS.get(n.op, 0.0)
-    if k:
-        v = _widen(v, k, eps, tiny, n.op in _EXACT_ON_INTEGERS)
-    bad = bad | ~(np.abs(v[0]) <= FLT_SAFE) | ~(np.abs(v[1]) <= FLT_SAFE)
-    return v, bad
-
-
-def _coords(lo, hi):
-    lo = np.atleast_2d(np.asarray(lo, np.float64))
-    hi = np.atleast_2d(np.asarray(hi, np.float64))
-    return lo.shape[0], {c: (lo[:, i], hi[:, i]) for i, c in enumerate("xyz")}
-
-
-def _natural_pass(order, lo, hi, eps=_EPS32, tiny=_TINY32):
-    """{id: (interval, may_be_nan)} over `order` (arguments first), boxes [lo, hi]."""
-    m, coords = _coords(lo, hi)
-    out: dict[int, tuple] = {}
-    memo: dict = {}
-    with np.errstate(all="ignore"):
-        for n in order:
-            out[id(n)] = _natural(n, [out[id(a)] for a in n.args], m, coords, eps, tiny, memo)
-    return out
-
-
-def float32_bounds(node, lo, hi):
-    """(upper bound, may_be_nan) of the float32 evaluation of `node` over boxes [lo, hi]
-    (each (M, 3)), vectorised: for every box, the value the compiled float32 code returns at
-    any float32 point of the box is <= upper bound, or may_be_nan is True. The natural
-    (interval-rule) bound only; build_grid adds centred forms and refinement."""
-    r = _natural_pass(topo_order([node]), lo, hi)[id(node)]
-    return r[0][1], r[1]
 
 
 # ------------------------------------------------------------------------------------------
@@ -315,17 +200,17 @@ def _perlin_poly_err(seed: int) -> float:
         # in [-1, 1]: the magnitudes of any cell
         i = np.stack(np.meshgrid(*[np.arange(8.0)] * 3, indexing="ij"), axis=-1).reshape(-1, 3)
         lo, hi = i / 8, (i + 1) / 8
-        m, coords = _coords(lo, hi)
+        m, coords = box_coords(lo, hi)
         st: dict[int, tuple] = {}
         with np.errstate(all="ignore"):
             for n in topo_order([root]):
                 args = [st[id(a)] for a in n.args]
-                v, bad = _natural(n, [(a[0], a[1]) for a in args], m, coords, _EPS32, _TINY32, {})
+                v, bad = natural(n, [(a[0], a[1]) for a in args], m, coords, EPS32, TINY32, {})
                 if n.op == "hashgrad":
                     v = (np.full(m, -1.0), np.full(m, 1.0))
                 elif n.op == "floor":
                     v = (np.zeros(m), np.zeros(m))
-                e, isint = _err(n, args, v, _EPS32, _TINY32)
+                e, isint = _err(n, args, v, EPS32, TINY32)
                 st[id(n)] = (v, bad, e, isint)
         e = float(st[id(root)][2].max())
         assert math.isfinite(e), "Perlin's arithmetic must have a finite error bound"
@@ -474,7 +359,7 @@ def _perlin_enclosure(ql, qh, seed: int):
             clo, chi = clo + p.min(axis=0), chi + p.max(axis=0)
             scale = scale + np.abs(p).max(axis=0)
         # float64 rounding of these few dozen operations on O(1) values
-        marg = 64 * _EPS64 * (scale + np.abs(dlo) + np.abs(dhi) + 8.0)
+        marg = 64 * EPS64 * (scale + np.abs(dlo) + np.abs(dhi) + 8.0)
         lo1 = np.maximum(np.maximum(clo, dlo) - marg, lo[one])
         hi1 = np.minimum(np.minimum(chi, dhi) + marg, hi[one])
         lo[one], hi[one] = lo1, hi1
@@ -496,10 +381,13 @@ def _perlin_interval(n, q, seed, args, attr_range):
     return (lo, hi), qbad
 
 
-def _tight_pass(plan, lo, hi) -> dict:
+def _tight_pass(plan, lo, hi, override=None) -> dict:
     """The natural pass with each Perlin node bounded by _perlin_interval instead of its IR
-    (whose natural bound is its whole assumed range), so the noise interiors are not walked."""
-    m, coords = _coords(lo, hi)
+    (whose natural bound is its whole assumed range), so the noise interiors are not walked.
+    override: {id(node): (lo, hi, rows)}: on those rows the node's interval is replaced by
+    [lo, hi] (not NaN) before its users read it (scene/lipschitz.py: the density over the set
+    where a sub-expression lies beyond a threshold)."""
+    m, coords = box_coords(lo, hi)
     out: dict[int, tuple] = {}
     memo: dict = {}
     with np.errstate(all="ignore"):
@@ -509,7 +397,11 @@ def _tight_pass(plan, lo, hi) -> dict:
                 q, seed = plan.perlin[i]
                 out[i] = _perlin_interval(n, q, seed, [out[id(a)] for a in q], n.attr)
             else:
-                out[i] = _natural(n, [out[id(a)] for a in n.args], m, coords, _EPS32, _TINY32, memo)
+                out[i] = natural(n, [out[id(a)] for a in n.args], m, coords, EPS32, TINY32, memo)
+            if override and i in override:
+                olo, ohi, rows = override[i]
+                (vl, vh), bad = out[i]
+                out[i] = ((np.where(rows, olo, vl), np.where(rows, ohi, vh)), np.where(rows, False, bad))
     return out
 
 
@@ -536,7 +428,7 @@ def _plan(root) -> _Plan:
 
 def _prove_empty(plan: _Plan, lo, hi, centred: bool = True):
     """Per box: proven where the bounds show the float32 density <= 0 and never NaN."""
-    res = _tight_pass(plan, lo, hi) if centred else _natural_pass(plan.order, lo, hi)
+    res = _tight_pass(plan, lo, hi) if centred else natural_pass(plan.order, lo, hi)
     (_, ub), bad = res[id(plan.order[-1])]
     return ~bad & (ub <= 0)
 
@@ -579,7 +471,7 @@ class SkipGrid:
         lo, h = self.lo.astype(np.float64), self.h.astype(np.float64)
         clo, chi = lo + idx * h, lo + (idx + 1) * h
         scale = np.max(np.abs(np.concatenate([lo, lo + np.array(self.n) * h]))) + np.sum(np.array(self.n) * h)
-        pad = PAD_CELLS * h + PAD_ULPS * _EPS32 * scale
+        pad = PAD_CELLS * h + PAD_ULPS * EPS32 * scale
         return clo - pad, chi + pad
 
     def words(self) -> np.ndarray:
@@ -656,14 +548,24 @@ def pack(grids, base_word: int, align_words: int = 4) -> tuple[list[int | None],
     return offs, data
 
 
-def hook_source(offsets: list[int | None]) -> str:
+def hook_source(offsets: list[int | None], lips: list | None = None) -> str:
     """The prelude's `vdsl_scene_next_interval` (march.h (c)): volume v's grid at word
-    offsets[v] of the scene data (None: no grid, the whole box)."""
+    offsets[v] of the scene data (None: no grid, the whole box). lips: per volume a
+    scene/lipschitz.py LipschitzSkip or None; where one is given, the hook sphere-traces with
+    it (skip.h vdsl_lip_next, which calls the prelude's vdsl_scene_lipschitz) inside the grid's
+    runs."""
     lines = ['#include "skip.h"',
              "VDSL_INLINE int vdsl_scene_next_interval(VDSL_SCENE_DATA_T scene, int v, "
              "const VDSL_REAL o[3], const VDSL_REAL d[3], VDSL_REAL box0, VDSL_REAL box1, "
              "VDSL_REAL t, VDSL_REAL *a, VDSL_REAL *b) {",
              "  long off = -1;"]
+    for v, lp in enumerate(lips or []):
+        if lp is None:
+            continue
+        o = offsets[v] if v < len(offsets) else None
+        g = f"(VDSL_GLOBAL const float *)scene + {int(o)}l" if o is not None else "0"
+        lines.append(f"  if (v == {v}) return vdsl_lip_next(scene, {v}, scene ? {g} : 0, o, d, "
+                     f"box0, box1, t, a, b, {lp.c_args()});")
     for v, o in enumerate(offsets):
         if o is not None:
             lines.append(f"  if (v == {v}) off = {int(o)}l;")

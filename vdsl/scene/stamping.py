@@ -384,12 +384,12 @@ def template_mask(node, lo, hi, pad_local, cells=None):
     """The template mask of runtime_c/particles.h: the local box [lo - pad_local, hi +
     pad_local] (pad_local: the largest pad / s over the particles) cut into cells^3 cells, and
     per cell float32 bounds [L, H] of the compiled float32 template at any float32 point of
-    the cell, from scene/skipping.float32_bounds (interval rules widened by each operation's
+    the cell, from ir/float32_bounds.float32_bounds (interval rules widened by each operation's
     float32 error). Cells are padded by 1/8 of their width so that a y the runtime files into
     a cell by rounded arithmetic still lies in the box bounded; a cell where NaN or overflow is
     possible gets [-inf, inf] (nothing proven). Returns (box_lo, box_hi, L, H), L and H
     (nz, ny, nx) float32 rounded outward, or None (no mask)."""
-    from vdsl.scene.skipping import float32_bounds
+    from vdsl.ir.float32_bounds import float32_bounds
     cells = MASK_CELLS if cells is None else cells
     if cells <= 0 or not math.isfinite(pad_local):
         return None

@@ -68,6 +68,8 @@ SWITCHES = {
     "abs": lambda a, n: [a],
     "min": lambda a, b, n: [a - b],
     "max": lambda a, b, n: [a - b],
+    "min_ordered": lambda a, b, n: [a - b],      # min/max as ir/guards.py relabels them
+    "max_ordered": lambda a, b, n: [a - b],
     "gt": lambda a, b, n: [a - b],
     "ge": lambda a, b, n: [a - b],
     "floor": lambda a, n: [_frac(a)],
