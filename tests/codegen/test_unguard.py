@@ -134,3 +134,20 @@ def test_ordered_ops_are_min_and_max_in_every_scalar_slot():
         assert (p.c, p.vjp, p.interval, p.arity) == (q.c, q.vjp, q.interval, q.arity)
         np.testing.assert_array_equal(p.numpy(a, b), q.numpy(a, b))
         assert q.cvec != p.cvec      # only the vector spelling differs
+
+
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+def test_opencl_simd_kernel_with_freed_guards_gives_the_scalar_kernels_bits(precision):
+    """The OpenCL SIMD kernel's range test and per-lane fallback, as C's above."""
+    from ..backends.test_opencl_simd import _both
+    dt = DT[precision]
+    fir = FieldIR("f", "vector", many_minmax()[:1] + (B.min_(B.mul(X, Z), B.sub(Y, Z)),
+                                                      B.max_(B.sqrt(B.add(B.mul(X, X), B.mul(Z, Z))), B.neg(Y))),
+                  None)
+    assert "vdsl_f_vfast" in emit_source([fir], "opencl", precision)
+    r = unguard(fir.value).radius
+    edge = np.stack(np.meshgrid([r, -r, np.nextafter(dt(r), dt(np.inf))], [0.5, np.nan], [0.25, np.inf]),
+                    -1).reshape(-1, 3).astype(dt)
+    pts = np.ascontiguousarray(np.concatenate([special_points(dt), cube_points(r, dt, 300), edge]))
+    simd, scalar = _both(fir, precision, pts)
+    assert_bitwise(simd, scalar, pts, precision, "opencl")

@@ -79,7 +79,7 @@ class Dialect:
     grid_header: Callable[[], str] | None = None
     # where ir/guards.py frees min/max guards: the point function <fn><suffix> as a range test
     # ({radius}) choosing the unguarded body <fn>_vfast or, per lane, the scalar <fn>_eval;
-    # None: the dialect keeps every guard (OpenCL: its kernels have no scalar body at hand)
+    # None: the dialect keeps every guard
     ranged: str | None = None
 
 
@@ -479,8 +479,9 @@ typedef uint{w} vdsl_vuint;
 #define vdsl_vtest(m) select((vdsl_vreal)0, (vdsl_vreal)1, m)
 VDSL_FIELD_INLINE vdsl_vreal vdsl_vfmin(vdsl_vreal a, vdsl_vreal b) {{ return ((a < b) | (b != b)) ? a : b; }}
 VDSL_FIELD_INLINE vdsl_vreal vdsl_vfmax(vdsl_vreal a, vdsl_vreal b) {{ return ((a > b) | (b != b)) ? a : b; }}
-#define vdsl_vmin_ordered vdsl_vfmin   /* OpenCL fields are not unguarded (ir/guards.py): exact */
-#define vdsl_vmax_ordered vdsl_vfmax
+/* b proved not NaN (ir/guards.py): `a < b ? a : b`, which PoCL's x86 backend makes one minps */
+VDSL_FIELD_INLINE vdsl_vreal vdsl_vmin_ordered(vdsl_vreal a, vdsl_vreal b) {{ return (a < b) ? a : b; }}
+VDSL_FIELD_INLINE vdsl_vreal vdsl_vmax_ordered(vdsl_vreal a, vdsl_vreal b) {{ return (a > b) ? a : b; }}
 VDSL_FIELD_INLINE vdsl_vreal vdsl_vfabs(vdsl_vreal a) {{ return as_{real}{w}(as_{bits}{w}(a) & {mask}); }}
 #if defined(__AVX512F__) && {w} * {size} == 64
 #define vdsl_vsqrt(a) {avx512_sqrt}((a), 4)
@@ -526,6 +527,24 @@ void {fn}_batch_simd(__global const vdsl_real *xyz, __global vdsl_real *out, con
     constant=lambda s: f"((vdsl_vreal){s})",
     suffix="_veval",
     lanes=_LANES,
+    # as C_SIMD's: lanes through private arrays (OpenCL C has no variable vector subscript)
+    ranged="""VDSL_FIELD_INLINE void {fn}_veval(vdsl_vreal x, vdsl_vreal y, vdsl_vreal z, vdsl_vreal *out) {{
+  /* every lane inside the cube |x|, |y|, |z| <= {radius} (NaN fails): the unguarded body */
+  const vdsl_vreal r = (vdsl_vreal)({radius});
+  if (all((vdsl_vfabs(x) <= r) & (vdsl_vfabs(y) <= r) & (vdsl_vfabs(z) <= r))) {{
+    {fn}_vfast(x, y, z, out);
+    return;
+  }}
+  vdsl_real xs[{w}], ys[{w}], zs[{w}], o[{k}][{w}];
+  vstore{w}(x, 0, xs); vstore{w}(y, 0, ys); vstore{w}(z, 0, zs);
+  for (int j = 0; j < {w}; ++j) {{
+    vdsl_real s[{k}];
+    {fn}_eval(xs[j], ys[j], zs[j], s);
+    for (int c = 0; c < {k}; ++c) o[c][j] = s[c];
+  }}
+  for (int c = 0; c < {k}; ++c) out[c] = vload{w}(0, o[c]);
+}}
+""",
 )
 
 OPENCL = Dialect(
@@ -795,7 +814,8 @@ def render_vector_point(fn: str, ssa: SSA, dialect: Dialect, precision: str, com
         return render_one_point(fn, body, dialect, precision, comment, grids)
     return (render_one_point(fn, body, replace(dialect, suffix="_vfast"), precision,
                              f"{comment}, min/max unguarded inside the cube of {radius:g}", grids)
-            + dialect.ranged.format(fn=fn, k=len(ssa.outputs), radius=literal(radius, precision)))
+            + dialect.ranged.format(fn=fn, k=len(ssa.outputs), radius=literal(radius, precision),
+                                    w=dialect.lanes[precision] if dialect.lanes else 0))
 
 
 def render_one_point(fn: str, ssa: SSA, dialect: Dialect, precision: str, comment: str = "",

@@ -90,11 +90,10 @@ def emit_source(fields: list[FieldIR], target: str, precision: str = "float32",
         v = d.vector
         parts += [v.prelude(precision), helpers_for([s for fn, _, s in entries if fn in simd], v)]
     owners = [f.name for f in fields for _ in entry_names(f)]   # in the order of `entries`
-    # C's vector bodies without the min/max guards ir/guards.py frees (one Bounds per compile:
+    # the vector bodies without the min/max guards ir/guards.py frees (one Bounds per compile:
     # a gradient repeats its value's nodes)
     bounds = Bounds()
-    fast = {fn: unguarded_body(ssa, d.vector, bounds) for fn, _, ssa in entries
-            if fn in simd and d.vector.guard}
+    fast = {fn: unguarded_body(ssa, d.vector, bounds) for fn, _, ssa in entries if fn in simd}
     check_symbols([(field, fn, _suffixes(d) | part_suffixes(ssa, d)
                     | (_suffixes(d.vector) | part_suffixes(ssa, d.vector) if fn in simd else set())
                     | fast_suffixes(fast.get(fn), d.vector))
@@ -118,9 +117,9 @@ def emit_source(fields: list[FieldIR], target: str, precision: str = "float32",
             continue
         parts.append(render_one_point(fn, ssa, d, precision, comment=comment, grids=True))
         parts.append(render_entries(fn, k, d, ssa, precision))
-        if fn in simd:
-            parts.append(render_one_point(fn, ssa, d.vector, precision, comment=f"{comment}, "
-                                      f"{d.vector.lanes[precision]} points at a time"))
+        if fn in simd:      # OpenCL: the SIMD kernel beside the scalar one, whose _eval it may call
+            parts.append(render_vector_point(fn, ssa, d.vector, precision, f"{comment}, "
+                                             f"{d.vector.lanes[precision]} points at a time", fast=fast[fn]))
             parts.append(render_entries(fn, len(ssa.outputs), d.vector, ssa, precision))
     return "\n".join(parts)
 
