@@ -345,13 +345,12 @@ def to_markdown(mach: dict, pro: dict, pyro: dict, notes: list) -> str:
           "- **LLVM**: brute force over all pixels (the JIT-compiled batch loop on both cores), the "
           "reference and the fallback of `render_mask` for fields the tape VM cannot read. LLVM "
           "does *not* JIT-compile the pruned tapes: they are interpreted by the C tape VM (a "
-          "per-tile JIT would cost more to compile than the tile takes to interpret)."
-          " Compile latency: only the `_batch` entries are optimised (the emitted point and grid "
-          "functions are made internal and dropped: O3 sees one copy of the body, not three; the "
-          "batch machine code is unchanged), and the loop vectoriser is skipped where its cost "
-          "would be quadratic in long arithmetic chains (`llvm_jit.chain_work` above 6e5: of the "
-          "examples only fig_11_5_cumulo's layer3 gradient, 33 s → 2.3 s CPU to compile in "
-          "float32 on a 2-core AMD EPYC, its code 1.8× slower).",
+          "per-tile JIT would cost more to compile than the tile takes to interpret). `<fn>_batch` "
+          "is explicit vector IR of the host's width (8 float32 lanes on AVX2), so no vectoriser "
+          "pass runs (O2 pipeline); min/max lose their NaN guard where ir/guards.py proves it "
+          "(a group with a lane outside the cube runs the exact point function per lane, compiled "
+          "at O0 in the background); each module is compiled on its own thread and the objects "
+          "are linked into MCJIT.",
           "- **C**: brute force, the generated C99 compiled by cc on both cores: explicit SIMD "
           "(the `c_simd` dialect, GCC vector types of VDSL_LANES = 8 float32 lanes on AVX2, 16 on "
           "AVX-512), W points per step of the batch loop, min/max without their NaN guard where "
@@ -362,7 +361,8 @@ def to_markdown(mach: dict, pro: dict, pyro: dict, notes: list) -> str:
           "- **OpenCL**: brute force on PoCL's CPU device (all cores), the `_batch_simd` kernel: "
           "each work-item evaluates 16 points as `float16` vectors (PoCL does not vectorise a "
           "long kernel across work-items itself); fields with an operation that has no vector "
-          "form (grid reads) take the scalar kernel, one work-item per point.",
+          "form (grid reads) take the scalar kernel, one work-item per point; min/max unguarded as "
+          "in C (range test, lanes outside through the scalar function).",
           f"- **{SCALAR_CL}**: the same backend with `VDSL_OPENCL_SIMD=0`, the scalar `_batch` "
           "kernel, one work-item per point (what the opencl row ran before the SIMD kernel; the "
           "default on GPUs).",

@@ -216,12 +216,14 @@ __kernel void vdsl_dsm_sum_kernel(__global const vdsl_render_params *p,
 }
 
 /* Raw densities of the n listed samples of one parity (sanitised where they are summed).  No
-   early return, which would keep PoCL from running the work-items as vector lanes: the items
+   per-item early return, which would keep PoCL from running the work-items as vector lanes: the items
    past n (the global size is a whole number of groups, <= slots) recompute sample n - 1 into
    their own unused slots. */
 __kernel void vdsl_dsm_density_kernel(VDSL_SCENE_DATA_T scene, int n, int slots,
                                       __global const vdsl_real *xyz, __global const int *mask,
                                       __global vdsl_real *raw) {
+    if (n <= 0) return;     /* uniform (an argument): the build launch at scene compile, which
+                               must not evaluate a density (its scene data is a dummy) */
     int s = (int)get_global_id(0), r = s < n ? s : n - 1;
     for (int v = 0; v < VDSL_NUM_VOLUMES; ++v)
         if (VDSL_NUM_VOLUMES == 1 || ((mask[r] >> v) & 1))

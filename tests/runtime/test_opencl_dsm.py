@@ -238,3 +238,33 @@ def test_batched_dsm_build_in_double_keeps_the_unrounded_sums_between_rounds():
         stores.append(sc.last_dsm)
     assert stores[0].max() > 1.0
     assert np.array_equal(stores[0].view(np.uint32), stores[1].view(np.uint32))
+
+
+def test_density_kernel_on_no_sample_reads_and_writes_nothing():
+    """The scene compile launches the density kernel once to have PoCL build it, on dummy
+    buffers: with n = 0 it must evaluate no density (a gridded density would read the dummy as
+    its scene data: meepzoid_torus.vol segfaulted there) and write no slot; with n = 2 it
+    writes every item's slot, the items past n repeating sample n - 1."""
+    import pyopencl as cl
+    sc = _scene(True)
+    n = sc.DENSITY_LOCAL
+    mf = cl.mem_flags
+    dt = np.float32
+    xyz = np.zeros(3 * n, dt)
+    xyz[:6] = [0.1, 0.2, 0.3, -0.4, 0.1, 0.2]
+    mask = np.full(n, 3, np.int32)
+    for count in (0, 2):
+        raw = np.full(2 * n, 7.0, dt)
+        d_xyz = cl.Buffer(sc.ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=xyz)
+        d_mask = cl.Buffer(sc.ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=mask)
+        d_raw = cl.Buffer(sc.ctx, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=raw)
+        sc._density_k(sc.queue, (n,), (n,), d_xyz, np.int32(count), np.int32(n), d_xyz, d_mask, d_raw)
+        cl.enqueue_copy(sc.queue, raw, d_raw)
+        sc.queue.finish()
+        if count == 0:
+            assert np.all(raw == 7.0)
+        else:
+            r2 = np.array([0.14, 0.21], dt)
+            want0 = 3.0 * (1 - r2)                        # volume 0 of _DENS
+            assert np.allclose(raw[:2], want0, rtol=1e-6) and np.all(raw[2:n] == raw[1])
+            assert np.allclose(raw[n:n + 2], (2.0 + np.array([0.1, -0.4], dt)) * (1 - r2), rtol=1e-6)

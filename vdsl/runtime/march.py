@@ -375,11 +375,12 @@ class CLScene(_Scene):
                              d_w, d_w, z, d_w, d_w, d_w, d_w)
                 self._advance_k(self.queue, loc, loc, d_zero, d_face, z, *([d_w] * 6), z,
                                 *([d_w] * 5))
-                # one group on one zero sample: each item writes its own slot (3 x 8 bytes)
+                # one group on no sample (n = 0: the kernel returns before any density, which
+                # would read grids from the scene data this dummy buffer stands in for)
                 n = self.DENSITY_LOCAL
                 d_s = cl.Buffer(self.ctx, mf.READ_WRITE | mf.COPY_HOST_PTR,
                                 hostbuf=np.zeros(3 * n, np.float64))
-                self._density_k(self.queue, (n,), (n,), d_s, np.int32(1), np.int32(n), d_s,
+                self._density_k(self.queue, (n,), (n,), d_s, np.int32(0), np.int32(n), d_s,
                                 d_s, d_s)
             else:
                 self._advance_k(self.queue, loc, loc, d_zero, d_w, d_face, z, z, d_w, d_w)
