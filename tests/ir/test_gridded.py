@@ -121,3 +121,20 @@ def test_stamping_a_small_sphere_into_a_huge_grid_costs_the_spheres_blocks():
     assert grid.shape == (4000, 4000, 4000)
     # the ball spans 50 voxels: at most (100/8 + 2)^3 blocks of 8^3 can touch it
     assert 0 < grid.blocks_allocated <= (100 // 8 + 2) ** 3
+
+
+
+def test_the_stamp_cache_keeps_the_templates_it_is_keyed_by_alive():
+    """Stamp caches are keyed by the template nodes themselves, which the keys keep alive:
+    nodes are hash-consed weakly, so a key holding a freed template's id could match a new,
+    different node that got the same id, and hand it the old grid (test_hessian_of_a_gridded_
+    quadratic failed so after another test's stamp, in whichever order the workers ran them)."""
+    import gc
+    import weakref
+    from vdsl.ir.node import topo_order
+    pr = prog("0.37 * x.x + 0.61 * x.y * x.z")
+    pr.field("g", backend="numpy")(INSIDE[:4])
+    refs = [weakref.ref(n) for n in topo_order(list(pr.ir("p").value)) if n.op not in ("var", "const")]
+    del pr
+    gc.collect()
+    assert any(r() is not None for r in refs)

@@ -37,7 +37,12 @@ class GridWarning(UserWarning):
     (NaN) or +-1e30 instead (docs/stability.md)."""
 
 
-_cache: dict[tuple, int] = {}
+# Keys hold the template nodes themselves, not their ids: nodes are hash-consed weakly
+# (ir/node.py), so a dead template's id can be a new, different node's (a test stamping two
+# fields one after the other read the first one's grid). What a key names by id (a particle
+# table's array) is kept alive in _alive for as long as the key.
+_cache: dict[tuple, object] = {}
+_alive: dict[tuple, object] = {}
 STAMP_SECONDS = [0.0]   # time spent stamping in this process (vdslc render --stats: "stamp")
 BLEND_NAMES = {"add": "add", "replace": "replace", "max": "max", "min": "min", "alpha": "alpha"}
 
@@ -53,7 +58,7 @@ def _stamp_component(node, spec, lo, hi, blend, kind_label):
     from vdsl.backends.c import compile_c
     from vdsl.codegen.emit import FieldIR
     from vdsl.runtime.grid import Grid
-    key = (id(node), spec, lo, hi, blend)
+    key = (node, spec, lo, hi, blend)
     if key in _cache:
         return _cache[key]
     voxel = float(spec.voxel)
@@ -215,7 +220,7 @@ def _frustum_stamper(lowerer, args) -> FieldValue:
         if b is None:
             raise _err(lowerer, "stamp(): the field can be non-zero arbitrarily far away; give "
                                 "bounds = aabb(lo, hi)", spec.span)
-        key = ("frustum", id(c), spec, tuple(b[0]), tuple(b[1]), blend)
+        key = ("frustum", c, spec, tuple(b[0]), tuple(b[1]), blend)
         grid = _cache.get(key)
         if grid is None:
             grid = Grid(spec.res, _grid_kind(spec), block=spec.block, background=0.0,
@@ -335,7 +340,7 @@ def _particle_stamper(lowerer, args) -> FieldValue:
             lo, hi = b
             pad = band_w if sdf else 0.0
         bg = -band_w if sdf and band is not None else 0.0
-        key = ("particles", id(c), spec, name, id(table["position"]), lo, hi, pad, blend, band_w, splat,
+        key = ("particles", c, spec, name, id(table["position"]), lo, hi, pad, blend, band_w, splat,
                repr(args.get("scale")), repr(args.get("weight")), repr(args.get("orient")))
         grid = _cache.get(key)
         if grid is None:
@@ -372,6 +377,7 @@ def _particle_stamper(lowerer, args) -> FieldValue:
             grid._exe = exe
             grid.frustum = None
             _cache[key] = grid
+            _alive[key] = table["position"]
         point = frustum_cells(fr) if frustum else VARS
         comps.append(_gridded(grid, spec, args, point, voxel))
     return FieldValue(kind, tuple(comps))
