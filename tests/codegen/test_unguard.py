@@ -107,12 +107,18 @@ def test_freed_operands_of_random_expressions_are_never_nan(exprs):
         assert_never_nan(args, u.radius, "float32", 200)
 
 
+def ranged_field() -> FieldIR:
+    """Enough min/max to free, with second operands in x, y and z (a NaN in any coordinate
+    reaches one), so a range test that let a NaN lane through would change a result."""
+    return FieldIR("f", "vector", many_minmax()[:1] + (B.min_(B.mul(X, Z), B.sub(Y, Z)),
+                                                       B.max_(B.sqrt(B.add(B.mul(X, X), B.mul(Z, Z))), B.neg(Y))),
+                   None)
+
+
 @pytest.mark.parametrize("precision", ["float32", "float64"])
 def test_vector_build_with_freed_guards_gives_the_scalar_bits_everywhere(precision):
     dt = DT[precision]
-    fir = FieldIR("f", "vector", many_minmax()[:1] + (B.min_(B.mul(X, Z), B.sub(Y, Z)),
-                                                      B.max_(B.sqrt(B.add(B.mul(X, X), B.mul(Z, Z))), B.neg(Y))),
-                  None)
+    fir = ranged_field()
     src = emit_source([fir], "c", precision)
     assert "vdsl_f_vfast" in src and "vdsl_vmin_ordered" in src      # the unguarded path exists
     vec, sca = CExecutable([fir], precision), CExecutable([fir], precision, SCALAR)
@@ -141,9 +147,7 @@ def test_opencl_simd_kernel_with_freed_guards_gives_the_scalar_kernels_bits(prec
     """The OpenCL SIMD kernel's range test and per-lane fallback, as C's above."""
     from ..backends.test_opencl_simd import _both
     dt = DT[precision]
-    fir = FieldIR("f", "vector", many_minmax()[:1] + (B.min_(B.mul(X, Z), B.sub(Y, Z)),
-                                                      B.max_(B.sqrt(B.add(B.mul(X, X), B.mul(Z, Z))), B.neg(Y))),
-                  None)
+    fir = ranged_field()
     assert "vdsl_f_vfast" in emit_source([fir], "opencl", precision)
     r = unguard(fir.value).radius
     edge = np.stack(np.meshgrid([r, -r, np.nextafter(dt(r), dt(np.inf))], [0.5, np.nan], [0.25, np.inf]),
