@@ -150,7 +150,6 @@ def test_the_real_guard_gives_the_exact_fields_bits(x86, monkeypatch):
     """min/max chains that ir/guards.py unguards: the fast vector body (the bare minps/maxps:
     x86's intrinsic, or the generic compare-and-select elsewhere) equals the exact field bit for
     bit (but the sign of a +-0 tie), NaN/inf points included, inside the cube and outside it."""
-    pytest.importorskip("vdsl.ir.guards")
     import vdsl.backends.llvm_jit as J
     from vdsl.codegen.llvm import host_x86
     if x86 and not host_x86():

@@ -22,7 +22,7 @@ from vdsl.runtime import march as M
 
 from ._march_helpers import prelude
 
-cl = pytest.importorskip("pyopencl")
+import pyopencl as cl   # a runtime dependency (pyproject): no skip
 
 CAM = M.Camera(eye=(0, 0, 4), look_at=(0, 0, 0))
 N = 1 << 18
@@ -245,7 +245,6 @@ def test_density_kernel_on_no_sample_reads_and_writes_nothing():
     buffers: with n = 0 it must evaluate no density (a gridded density would read the dummy as
     its scene data: meepzoid_torus.vol segfaulted there) and write no slot; with n = 2 it
     writes every item's slot, the items past n repeating sample n - 1."""
-    import pyopencl as cl
     sc = _scene(True)
     n = sc.DENSITY_LOCAL
     mf = cl.mem_flags

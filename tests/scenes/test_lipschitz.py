@@ -221,7 +221,6 @@ def test_lipschitz_leaves_the_image_bit_identical(tr, jitter, shadow):
 
 
 def test_lipschitz_opencl_equals_off():
-    pytest.importorskip("pyopencl")
     text = SCENE.format(tr="linear", jitter="false", shadow="march")
     assert np.array_equal(_render(text, "opencl", True).rgba, _render(text, "opencl", False).rgba)
 
